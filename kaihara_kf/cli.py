@@ -1,0 +1,273 @@
+"""The ``kaihara-kf`` command line: argument parsing, errors → one line + exit status.
+
+Exit status: 0 ok, 2 bad input or arguments (one line on stderr, no traceback),
+3 an archive run where some clips failed, 1 an internal error (a bug: report it;
+set ``KAIHARA_KF_DEBUG=1`` for the traceback), 130 interrupted.
+
+Each command is an ``_add_<name>`` (its options) and a ``_cmd_<name>`` (a thin
+call into :mod:`kaihara_kf.pipeline` or a shell module). Heavy modules are
+imported inside the commands so ``--help`` and ``select`` start fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+PROG = "kaihara-kf"
+
+
+# --- shared options -----------------------------------------------------------
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got '{text}'")
+    return value
+
+
+def _add_motion_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("motion", metavar="MOTION", help="motion file (.amc, .bvh)")
+    p.add_argument("--skeleton", metavar="ASF", help="skeleton for .amc (default: SS.asf beside SS_TT.amc)")
+    p.add_argument("--fps", type=_positive_float, metavar="HZ", help="frame rate (AMC default 120)")
+    p.add_argument("--unit", metavar="UNIT", help="BVH length unit: m, cm, mm, in or metres per unit (default: guessed)")
+    p.add_argument("--up", choices=("y", "z"), help="BVH up axis (default: detected)")
+    p.add_argument("--mapping", metavar="TOML", help="BVH landmark mapping file for unknown joint names")
+
+
+def _add_selection_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--count", type=_positive_int, metavar="N", help="number of keyframes (default: adaptive)")
+    p.add_argument("--delta", type=_positive_float, metavar="F", help="smoothing width δ in frames")
+    p.add_argument("--gamma", type=_positive_float, metavar="F", help="pull-back width γ in frames")
+
+
+def _load(args):
+    from .pipeline import load_clip
+
+    return load_clip(args.motion, args.skeleton, fps=args.fps, unit=args.unit, up=args.up, mapping=args.mapping)
+
+
+def _analyse(args):
+    from .pipeline import analyse
+
+    return analyse(_load(args), count=args.count, delta=args.delta, gamma=args.gamma)
+
+
+def _warn(clip) -> None:
+    for w in clip.warnings:
+        print(f"{PROG}: warning: {w}", file=sys.stderr)
+
+
+# --- core commands ------------------------------------------------------------
+
+def _add_select(sub) -> None:
+    p = sub.add_parser("select", help="print the logical keyframes of a clip")
+    _add_motion_args(p)
+    _add_selection_args(p)
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def _cmd_select(args) -> int:
+    from .pipeline import keyframes_report
+
+    analysis = _analyse(args)
+    _warn(analysis.clip)
+    report = keyframes_report(analysis)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"{report['clip']}: {report['frames']} frames at {report['fps']:g} fps, "
+              f"{report['params']['count']} keyframes")
+        for k, t in zip(report["keyframes"], report["times_s"]):
+            print(f"{k:6d}  {t:8.3f} s")
+    return 0
+
+
+def _add_positions(sub) -> None:
+    p = sub.add_parser("positions", help="write point positions (metres, +y up)")
+    _add_motion_args(p)
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help=".npz or .csv")
+
+
+def _cmd_positions(args) -> int:
+    import numpy as np
+
+    from .fsutil import atomic_write_bytes, atomic_write_text
+    from .kinematics import forward_kinematics
+
+    clip = _load(args)
+    _warn(clip)
+    poses = forward_kinematics(clip)
+    out = Path(args.output)
+    if out.suffix.lower() == ".csv":
+        header = ["frame"] + [f"{n}_{a}" for n in poses.names for a in "xyz"]
+        flat = poses.positions.reshape(poses.n_frames, -1)
+        table = np.column_stack([np.arange(poses.n_frames), flat])
+        lines = [",".join(header)]
+        lines += [",".join(row) for row in np.char.mod("%.9g", table).tolist()]
+        atomic_write_text(out, "\n".join(lines) + "\n")
+    else:
+        import io
+
+        buf = io.BytesIO()
+        np.savez(buf, joint_names=np.array(poses.names), positions=poses.positions, fps=clip.fps)
+        atomic_write_bytes(out, buf.getvalue())
+    return 0
+
+
+def _add_features(sub) -> None:
+    p = sub.add_parser("features", help="write the 17 logical features per frame (CSV, metres)")
+    _add_motion_args(p)
+    p.add_argument("-o", "--output", required=True, metavar="OUT.csv")
+
+
+def _cmd_features(args) -> int:
+    import numpy as np
+
+    from .features import compute_features
+    from .fsutil import atomic_write_text
+    from .kinematics import forward_kinematics
+
+    clip = _load(args)
+    _warn(clip)
+    feats = compute_features(forward_kinematics(clip))
+    table = np.column_stack([np.arange(clip.n_frames), np.arange(clip.n_frames) / clip.fps, feats.values])
+    lines = [",".join(("frame", "time_s") + tuple(feats.names))]
+    body = np.char.mod("%.9g", table)
+    lines += [",".join(row) for row in body.tolist()]
+    atomic_write_text(args.output, "\n".join(lines) + "\n")
+    return 0
+
+
+# --- rendering commands (render, thumbnail, demo) ------------------------------
+
+def _add_render(sub) -> None:
+    p = sub.add_parser("render", help="render a contact sheet of the keyframes")
+    _add_motion_args(p)
+    _add_selection_args(p)
+    p.add_argument("-o", "--output", required=True, metavar="SHEET.png")
+    p.add_argument("--scene", default="default", metavar="NAME|PATH")
+    p.add_argument("--layout", choices=("grid", "strip", "overlay"))
+    p.add_argument("--view", default="auto", metavar="auto|front|side|top|AZ,EL")
+    p.add_argument("--backend", choices=("osmesa", "egl"))
+    p.add_argument("--json", action="store_true", help="also write SHEET.json beside the image")
+
+
+def _cmd_render(args) -> int:
+    raise NotImplementedError("render")
+
+
+def _add_thumbnail(sub) -> None:
+    p = sub.add_parser("thumbnail", help="one small strip image of the keyframes (for CI)")
+    _add_motion_args(p)
+    _add_selection_args(p)
+    p.add_argument("-o", "--output", required=True, metavar="THUMB.png")
+    p.add_argument("--view", default="auto", metavar="auto|front|side|top|AZ,EL")
+    p.add_argument("--backend", choices=("osmesa", "egl"))
+    p.add_argument("--json", action="store_true")
+
+
+def _cmd_thumbnail(args) -> int:
+    raise NotImplementedError("thumbnail")
+
+
+def _add_demo(sub) -> None:
+    p = sub.add_parser("demo", help="summarise the built-in sample in assets/")
+    p.add_argument("-o", "--output", default="demo-out", metavar="DIR")
+    p.add_argument("--backend", choices=("osmesa", "egl"))
+
+
+def _cmd_demo(args) -> int:
+    raise NotImplementedError("demo")
+
+
+# --- archive ------------------------------------------------------------------
+
+def _add_archive(sub) -> None:
+    p = sub.add_parser("archive", help="summarise every clip under SRC into OUT (resumable, parallel)")
+    p.add_argument("src", metavar="SRC")
+    p.add_argument("out", metavar="OUT")
+    p.add_argument("--workers", type=_positive_int, metavar="N")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--scene", default="default", metavar="NAME|PATH")
+    p.add_argument("--force", action="store_true", help="redo clips that are up to date")
+
+
+def _cmd_archive(args) -> int:
+    raise NotImplementedError("archive")
+
+
+# --- service ------------------------------------------------------------------
+
+def _add_serve(sub) -> None:
+    p = sub.add_parser("serve", help="run the HTTP service")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--workers", type=_positive_int, metavar="N", help="render worker processes")
+
+
+def _cmd_serve(args) -> int:
+    raise NotImplementedError("serve")
+
+
+# --- entry point --------------------------------------------------------------
+
+_COMMANDS = ("select", "positions", "features", "render", "thumbnail", "demo", "archive", "serve")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Logical keyframes of motion-capture clips (Kaihara et al. 2007), rendered headless.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    module = sys.modules[__name__]
+    for name in _COMMANDS:
+        getattr(module, f"_add_{name}")(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    from .errors import KaiharaError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(getattr(sys.modules[__name__], f"_cmd_{args.command}")(args) or 0)
+    except KaiharaError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as exc:  # a bug, not bad input: still one line unless debugging
+        if os.environ.get("KAIHARA_KF_DEBUG"):
+            raise
+        print(f"{PROG}: internal error: {type(exc).__name__}: {exc} "
+              f"(set KAIHARA_KF_DEBUG=1 for the traceback and please report it)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

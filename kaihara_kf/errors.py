@@ -1,0 +1,101 @@
+"""The exception tree of kaihara_kf.
+
+Every error a user can cause is a :class:`KaiharaError`; its message is one line
+that says what is wrong and, where it helps, what to do next. The CLI prints
+``kaihara-kf: error: <message>`` and exits with :attr:`KaiharaError.exit_code`.
+
+::
+
+    KaiharaError                      exit 2 unless noted
+    ├── UsageError                    bad option values, missing companion files
+    ├── InputError(path, line)        a motion/skeleton file that cannot be read
+    │   ├── AsfError
+    │   ├── AmcError
+    │   ├── BvhError
+    │   └── MappingError              skeleton lacks a point the features need
+    ├── SceneError(path, key)         a render preset that does not validate
+    └── RenderBackendError            OpenGL/OSMesa/EGL unavailable (says what to install)
+
+This module imports nothing.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "KaiharaError",
+    "UsageError",
+    "InputError",
+    "AsfError",
+    "AmcError",
+    "BvhError",
+    "MappingError",
+    "SceneError",
+    "RenderBackendError",
+]
+
+
+class KaiharaError(Exception):
+    """Base of every error kaihara_kf raises on purpose."""
+
+    exit_code = 2
+
+    def __init__(self, message: str):
+        # One line, always: the CLI and the service forward it verbatim.
+        super().__init__(" ".join(str(message).split()))
+
+    @property
+    def message(self) -> str:
+        return str(self)
+
+
+class UsageError(KaiharaError):
+    """The caller asked for something inconsistent (bad option, missing file)."""
+
+
+class InputError(KaiharaError):
+    """A file could not be read; ``path`` and ``line`` (1-based, or None) locate it."""
+
+    def __init__(self, path, line: int | None, detail: str):
+        self.path = None if path is None else str(path)
+        self.line = line
+        self.detail = " ".join(str(detail).split())
+        where = _basename(self.path) if self.path else "<input>"
+        if line is not None:
+            where = f"{where}:{line}"
+        super().__init__(f"{where}: {self.detail}")
+
+
+class AsfError(InputError):
+    """Malformed Acclaim skeleton (.asf)."""
+
+
+class AmcError(InputError):
+    """Malformed Acclaim motion (.amc)."""
+
+
+class BvhError(InputError):
+    """Malformed Biovision hierarchy (.bvh)."""
+
+
+class MappingError(InputError):
+    """The skeleton lacks a landmark the 17 features need, or a mapping file is bad."""
+
+
+class SceneError(KaiharaError):
+    """A render preset (scenes/*.toml) is invalid; names the file and the key."""
+
+    def __init__(self, path, key: str | None, detail: str):
+        self.path = None if path is None else str(path)
+        self.key = key
+        where = _basename(self.path) if self.path else "<scene>"
+        if key:
+            where = f"{where}: key '{key}'"
+        super().__init__(f"{where}: {detail}")
+
+
+class RenderBackendError(KaiharaError):
+    """No usable offscreen OpenGL; the message names the package to install."""
+
+
+def _basename(path: str) -> str:
+    return path.replace("\\", "/").rsplit("/", 1)[-1]
