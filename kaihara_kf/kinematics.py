@@ -27,77 +27,112 @@ __all__ = ["forward_kinematics", "global_rotations"]
 _Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
 
-def _split_channels(chans, block: np.ndarray, angle_scale: float):
-    """Rotation order + angles, translation (F,3) and length delta (F,) of one point."""
-    n = block.shape[0]
-    rot_axes, rot_cols = [], []
-    translation = None
-    stretch = None
-    for col, chan in enumerate(chans):
-        if chan[0] == "r":
-            rot_axes.append(chan[1])
-            rot_cols.append(col)
-        elif chan[0] == "t":
-            if translation is None:
-                translation = np.zeros((n, 3))
-            translation[:, "xyz".index(chan[1])] = block[:, col]
-        else:  # 'l'
-            stretch = block[:, col]
-    angles = block[:, rot_cols] * angle_scale if rot_cols else None
-    return "".join(rot_axes), angles, translation, stretch
+def _full_order(letters: str) -> str:
+    """Complete a partial rotation order (e.g. 'zx') to three letters.
+
+    A missing axis has angle 0, an identity factor, so where it goes does not matter.
+    """
+    return letters + "".join(c for c in "xyz" if c not in letters)
+
+
+def _local_rotations(sk, values: np.ndarray) -> np.ndarray:
+    """``(P, F, 3, 3)`` local rotation of every point (point-major), batched by rotation order."""
+    n_frames, n_points = values.shape[0], sk.n_points
+    local = np.empty((n_points, n_frames, 3, 3))
+    local[:] = np.eye(3)
+    groups: dict[str, list[tuple[int, list[int], list[int]]]] = {}
+    bvh = sk.convention == "bvh"
+    for p, (chans, sl) in enumerate(zip(sk.channels, sk.channel_slices())):
+        letters = "".join(c[1] for c in chans if c[0] == "r")
+        if not letters:
+            continue
+        cols = [sl.start + i for i, c in enumerate(chans) if c[0] == "r"]
+        if bvh:  # M = R(c1) R(c2) R(c3): applied last-to-first
+            letters, cols = letters[::-1], cols[::-1]
+        order = _full_order(letters)
+        slots = [order.index(c) for c in letters]
+        groups.setdefault(order, []).append((p, cols, slots))
+    for order, members in groups.items():
+        points = [m[0] for m in members]
+        angles = np.zeros((len(members), n_frames, 3))
+        for g, (_, cols, slots) in enumerate(members):
+            angles[g][:, slots] = values[:, cols]
+        R = euler_to_matrix(angles * sk.angle_to_radians, order)
+        if not bvh:
+            # C @ R @ C.T is linear in R: vec(C R C^T) = kron(C, C) vec(R), one large
+            # product per point instead of two tiny ones per frame.
+            K = np.stack([np.kron(C, C) for C in sk.axes[points]])
+            R = (R.reshape(len(points), n_frames, 9) @ np.swapaxes(K, -1, -2)).reshape(R.shape)
+        local[points] = R
+    return local
+
+
+def _per_point_vectors(sk, values: np.ndarray):
+    """Per-frame segment vectors ``(P, F, 3)`` when any point has t*/l channels, else ``(P, 3)``."""
+    dynamic = [p for p, chans in enumerate(sk.channels[1:], start=1)
+               if any(c[0] in "tl" for c in chans)]
+    if not dynamic:
+        return sk.offsets
+    vectors = np.repeat(sk.offsets[:, None, :], values.shape[0], axis=1)
+    for p, sl in ((p, sk.channel_slices()[p]) for p in dynamic):
+        chans = sk.channels[p]
+        block = values[:, sl]
+        t = np.zeros((values.shape[0], 3))
+        for i, c in enumerate(chans):
+            if c[0] == "t":
+                t[:, "xyz".index(c[1])] = block[:, i]
+        if sk.convention == "bvh":
+            vectors[p] += t
+            continue
+        if "l" in chans:
+            length = np.linalg.norm(sk.offsets[p])
+            unit = sk.offsets[p] / length if length > 0 else sk.offsets[p]
+            vectors[p] = unit * (length + block[:, chans.index("l")])[:, None]
+        vectors[p] += t @ sk.axes[p].T
+    return vectors
+
+
+def _depth_levels(parents: np.ndarray) -> list[np.ndarray]:
+    depth = np.zeros(parents.size, dtype=np.int64)
+    for p in range(1, parents.size):
+        depth[p] = depth[parents[p]] + 1
+    return [np.flatnonzero(depth == d) for d in range(1, int(depth.max()) + 1)] if parents.size > 1 else []
 
 
 def global_rotations(clip: Clip) -> tuple[np.ndarray, np.ndarray]:
-    """``(positions (F, P, 3) file units, file up axis; rotations (F, P, 3, 3))``."""
+    """``(positions (F, P, 3) file units, file up axis; rotations (F, P, 3, 3))``.
+
+    Points at the same depth of the tree are computed together: one batched
+    product per tree level (about ten), not one per point or per frame.
+    """
     sk = clip.skeleton
     values = np.asarray(clip.values, dtype=np.float64)
-    n_frames, n_points = values.shape[0], sk.n_points
-    positions = np.empty((n_frames, n_points, 3))
-    rotations = np.empty((n_frames, n_points, 3, 3))
-    eye = np.broadcast_to(np.eye(3), (n_frames, 3, 3))
+    n_frames = values.shape[0]
     bvh = sk.convention == "bvh"
-    slices = sk.channel_slices()
+    rotations = _local_rotations(sk, values)  # (P, F, 3, 3); made global in place, level by level
+    positions = np.empty((sk.n_points, n_frames, 3))
+    vectors = _per_point_vectors(sk, values)
 
-    for p in range(n_points):
-        order, angles, translation, stretch = _split_channels(
-            sk.channels[p], values[:, slices[p]], sk.angle_to_radians
-        )
-        if order:
-            rot_order = order[::-1] if bvh else order
-            local = euler_to_matrix(angles, rot_order)
-            if not bvh:
-                C = sk.axes[p]
-                local = C @ local @ C.T
+    root_t = np.zeros((n_frames, 3))
+    for i, c in enumerate(sk.channels[0]):
+        if c[0] == "t":
+            root_t[:, "xyz".index(c[1])] = values[:, sk.channel_slices()[0].start + i]
+    positions[0] = sk.root_offset + (sk.offsets[0] if bvh else 0.0) + root_t
+
+    for level in _depth_levels(sk.parents):
+        parent = sk.parents[level]
+        R_parent = rotations[parent]
+        rotations[level] = R_parent @ rotations[level]
+        R = R_parent if bvh else rotations[level]
+        v = vectors[level]
+        if v.ndim == 2:  # constant segment vectors: one (3F x 3) @ (3,) product per point
+            step = (R.reshape(len(level), n_frames * 3, 3) @ v[:, :, None]).reshape(len(level), n_frames, 3)
         else:
-            local = eye
-        parent = int(sk.parents[p])
-        if parent < 0:
-            rotations[:, p] = local
-            base = sk.root_offset + sk.offsets[p] if bvh else sk.root_offset
-            positions[:, p] = base if translation is None else base + translation
-            continue
-        R_parent = rotations[:, parent]
-        rotations[:, p] = R_parent @ local
-        if bvh:
-            offset = sk.offsets[p] if translation is None else sk.offsets[p] + translation
-            positions[:, p] = positions[:, parent] + _apply(R_parent, offset)
-        else:
-            vector = sk.offsets[p]
-            if stretch is not None:
-                length = np.linalg.norm(vector)
-                unit = vector / length if length > 0 else vector
-                vector = unit * (length + stretch)[:, None]
-            if translation is not None:
-                vector = vector + translation @ sk.axes[p].T
-            positions[:, p] = positions[:, parent] + _apply(rotations[:, p], vector)
+            step = (R @ v[..., None])[..., 0]
+        positions[level] = positions[parent] + step
+    positions = positions.transpose(1, 0, 2)
+    rotations = rotations.transpose(1, 0, 2, 3)
     return positions, rotations
-
-
-def _apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``R @ v`` for R (F, 3, 3) and v (3,) or (F, 3)."""
-    if v.ndim == 1:
-        return R @ v
-    return np.einsum("fij,fj->fi", R, v)
 
 
 def forward_kinematics(clip: Clip) -> Poses:

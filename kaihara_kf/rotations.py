@@ -52,10 +52,38 @@ def euler_to_matrix(angles, order: str) -> np.ndarray:
     angles = np.asarray(angles, dtype=np.float64)
     if angles.shape[-1] != len(order):
         raise ValueError(f"order '{order}' needs {len(order)} angles, got {angles.shape[-1]}")
+    if len(order) == 3:
+        return _euler3(angles, order)
     result = axis_matrix(order[0], angles[..., 0])
     for n in range(1, len(order)):
         result = axis_matrix(order[n], angles[..., n]) @ result
     return result
+
+
+def _euler3(angles: np.ndarray, order: str) -> np.ndarray:
+    """Closed form of ``Rk @ Rj @ Ri`` (no temporaries per axis, no matrix products).
+
+    Relabelling the axes of the XYZ formula gives any order; for an odd
+    permutation the relabelling is a reflection, which reverses each angle.
+    """
+    idx = [_AXIS[c.lower()] for c in order]
+    cyclic = (idx[1] - idx[0]) % 3 == 1
+    a = angles if cyclic else -angles
+    cx, cy, cz = np.cos(a[..., 0]), np.cos(a[..., 1]), np.cos(a[..., 2])
+    sx, sy, sz = np.sin(a[..., 0]), np.sin(a[..., 1]), np.sin(a[..., 2])
+    out = np.empty(angles.shape[:-1] + (3, 3))
+    i, j, k = idx
+    sysz, sycz = sy * sz, sy * cz
+    out[..., i, i] = cy * cz
+    out[..., i, j] = sx * sycz - cx * sz
+    out[..., i, k] = cx * sycz + sx * sz
+    out[..., j, i] = cy * sz
+    out[..., j, j] = sx * sysz + cx * cz
+    out[..., j, k] = cx * sysz - sx * cz
+    out[..., k, i] = -sy
+    out[..., k, j] = sx * cy
+    out[..., k, k] = cx * cy
+    return out
 
 
 def matrix_to_euler(R, order: str) -> np.ndarray:

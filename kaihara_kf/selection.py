@@ -12,8 +12,10 @@ Every step is vectorised over frames; the loop runs once per keyframe.
 Defaults were chosen by measurement (``benchmarks/score_events.py``, table in the
 README): δ and γ are set in seconds so clips at other frame rates behave the
 same. The adaptive count stops when the largest remaining deviation falls below
-:data:`STOP_FRACTION` of the motion's feature range, within
-[:data:`MIN_COUNT`, :data:`MAX_COUNT`].
+:data:`STOP_FRACTION` of the motion's feature range (the diagonal of the
+features' bounding box), but picks at least :data:`MIN_COUNT` and
+:data:`MIN_PER_SECOND` per second of motion, and at most :data:`MAX_COUNT` (what
+a contact sheet can show).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ __all__ = [
     "DEFAULT_GAMMA_S",
     "STOP_FRACTION",
     "MIN_COUNT",
+    "MIN_PER_SECOND",
     "MAX_COUNT",
     "smooth",
     "greedy_keyframes",
@@ -35,10 +38,11 @@ __all__ = [
     "select_keyframes",
 ]
 
-DEFAULT_DELTA_S = 0.25
-DEFAULT_GAMMA_S = 0.15
-STOP_FRACTION = 0.06
+DEFAULT_DELTA_S = 0.15
+DEFAULT_GAMMA_S = 0.10
+STOP_FRACTION = 0.03
 MIN_COUNT = 3
+MIN_PER_SECOND = 0.75
 MAX_COUNT = 24
 
 
@@ -133,13 +137,14 @@ def select_keyframes(values: np.ndarray, *, count: int | None = None, delta: flo
     if not (delta > 0 and gamma > 0 and np.isfinite(delta) and np.isfinite(gamma)):
         raise UsageError(f"delta and gamma must be positive frame counts, got {delta} and {gamma}")
     n = values.shape[0]
+    max_cap = int(max_count or MAX_COUNT)
     smoothed = smooth(values, delta)
     span = float(np.linalg.norm(values.max(axis=0) - values.min(axis=0)))
     picks, initial = greedy_keyframes(
         values, smoothed, gamma, count,
         stop_below=STOP_FRACTION * span,
-        min_count=min(MIN_COUNT, n),
-        max_count=max_count or MAX_COUNT,
+        min_count=min(n, max_cap, max(MIN_COUNT, int(round(MIN_PER_SECOND * n / fps)))),
+        max_count=max_cap,
     )
     keyframes = np.sort(picks)
     return Selection(

@@ -346,8 +346,6 @@ def _build_skeleton(path, bones, children, length_unit, angle_scale,
 
 # --- AMC --------------------------------------------------------------------------
 
-_MARKER_RE = re.compile(r"^[ \t]*(\d+)[ \t]*\r?$", re.M)
-_NAME_RE = re.compile(r"^[ \t]*([A-Za-z_][^\s]*)", re.M)
 
 
 def read_amc(path, skeleton: Skeleton, *, fps: float | None = None) -> Clip:
@@ -361,7 +359,8 @@ def read_amc(path, skeleton: Skeleton, *, fps: float | None = None) -> Clip:
     bone_cols = {}
     for name, sl in zip(skeleton.names, skeleton.channel_slices()):
         bone_cols[name] = np.arange(sl.start, sl.stop)
-    values = _amc_fast(body, bone_cols, skeleton.n_channels)
+    body_bytes = data[len(text[:body_start].encode("utf-8")):] if not text.isascii() else data[body_start:]
+    values = _amc_fast(body_bytes, bone_cols, skeleton.n_channels)
     warnings: tuple = ()
     if values is None:
         values, warnings = _amc_slow(path, body, header_lines, bone_cols, skeleton)
@@ -413,58 +412,81 @@ def _lazy_lines(text: str):
         start = end
 
 
-def _amc_fast(body: str, bone_cols: dict, n_channels: int):
-    """Bulk parse of a regular body (every frame lists the same bones); None if irregular."""
-    markers = _MARKER_RE.findall(body)
-    n_frames = len(markers)
-    names = _NAME_RE.findall(body)
-    if n_frames == 0 or len(names) % n_frames:
+_BLANK = np.zeros(256, dtype=bool)
+_BLANK[[9, 10, 13, 32]] = True
+
+
+def _amc_fast(raw: bytes, bone_cols: dict, n_channels: int):
+    """Bulk parse of a regular body (every frame lists the same bones); None if irregular.
+
+    Works on the raw bytes with numpy: line starts, the name at the head of each
+    line (compared as a byte matrix), token counts per line, then one numeric
+    conversion of everything that is not a name.
+    """
+    b = np.frombuffer(raw, dtype=np.uint8)
+    if b.size == 0:
         return None
-    per_frame = len(names) // n_frames
-    pattern = names[:per_frame]
-    if len(set(pattern)) != per_frame or names != pattern * n_frames:
+    newline = np.flatnonzero(b == 10)
+    starts = np.concatenate(([0], newline + 1))
+    starts = starts[starts < b.size]
+    space = _BLANK[b]
+    ws_pos = np.flatnonzero(space)
+    # End of each line's first token (no leading blanks in a regular body).
+    first_end = ws_pos[np.minimum(np.searchsorted(ws_pos, starts), ws_pos.size - 1)] if ws_pos.size else starts
+    first_end = np.where(first_end < starts, b.size, first_end)
+    head = b[starts]
+    if np.any(space[starts]):
+        return None  # blank lines or indentation: let the careful path handle them
+    is_name = ((head >= 65) & (head <= 90)) | ((head >= 97) & (head <= 122)) | (head == 95)
+    marker_lines = np.flatnonzero(~is_name)
+    n_frames = marker_lines.size
+    if n_frames == 0 or marker_lines[0] != 0:
         return None
-    if any(name not in bone_cols for name in pattern):
+    per_frame = int(marker_lines[1]) - 1 if n_frames > 1 else int(starts.size) - 1
+    if starts.size != n_frames * (per_frame + 1):
+        return None
+    if not np.array_equal(marker_lines, np.arange(n_frames) * (per_frame + 1)):
+        return None
+    # Names of the first frame, then an exact byte-matrix comparison for all frames.
+    lengths = first_end - starts
+    width = int(lengths.max())
+    grid = np.minimum(starts[:, None] + np.arange(width), b.size - 1)
+    names_bytes = np.where(np.arange(width) < lengths[:, None], b[grid], 0).reshape(n_frames, per_frame + 1, width)
+    if not (names_bytes[:, 1:, :] == names_bytes[0, 1:, :]).all():
+        return None
+    pattern = [bytes(row[row > 0]).decode("utf-8", "replace") for row in names_bytes[0, 1:, :]]
+    if len(set(pattern)) != per_frame or any(name not in bone_cols for name in pattern):
         return None
     widths = [len(bone_cols[name]) for name in pattern]
     if 0 in widths:
         return None
-    row = 1 + sum(widths)
+    covered = np.concatenate([bone_cols[name] for name in pattern]) if pattern else np.zeros(0, np.int64)
+    if covered.size != n_channels:
+        return None  # some bone with dof never appears: the careful path warns and holds it
+    # Token count of every line must be exactly 1 (frame) or 1 + dof (bone line).
+    token_pos = np.flatnonzero(~space & np.concatenate(([True], space[:-1])))
+    counts = np.diff(np.searchsorted(token_pos, np.concatenate((starts, [b.size]))))
+    expected = np.tile(np.array([1] + [1 + w for w in widths]), n_frames)
+    if not np.array_equal(counts, expected):
+        return None
+    # Blank out the names (their bytes are already indexed by ``grid``), convert the rest at once.
+    numeric = b.copy()
+    in_name = (np.arange(width) < lengths[:, None]) & is_name[:, None]
+    numeric[grid[in_name]] = 32
     try:
-        numbers = np.array(_NAME_RE.sub(" ", body).split(), dtype=np.float64)
+        numbers = np.fromstring(numeric.tobytes(), dtype=np.float64, sep=" ")
     except ValueError:
         return None
+    row = 1 + sum(widths)
     if numbers.size != n_frames * row or not np.isfinite(numbers).all():
-        return None
-    # Totals can agree while one line is short and the next long: count tokens per line.
-    expected = np.tile(np.array([1] + [1 + w for w in widths]), n_frames)
-    if not np.array_equal(_tokens_per_line(body), expected):
         return None
     table = numbers.reshape(n_frames, row)
     frame_numbers = table[:, 0]
-    if not np.array_equal(frame_numbers, np.asarray(markers, dtype=np.float64)):
-        return None
     if n_frames > 1 and not np.all(np.diff(frame_numbers) == 1):
-        return None  # the slow path explains the jump
-    covered = np.concatenate([bone_cols[name] for name in pattern])
-    if covered.size != n_channels:
-        return None  # some bone with dof never appears: slow path warns and holds zero
+        return None  # the careful path explains the jump
     values = np.empty((n_frames, n_channels))
     values[:, covered] = table[:, 1:]
     return values
-
-
-def _tokens_per_line(body: str) -> np.ndarray:
-    """Token count of every non-blank line, vectorised over the bytes."""
-    raw = np.frombuffer(body.encode("utf-8"), dtype=np.uint8)
-    if raw.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    newline = raw == 10
-    blank = newline | (raw == 32) | (raw == 9) | (raw == 13)
-    starts = ~blank & np.concatenate(([True], blank[:-1]))
-    line_of = np.cumsum(newline)
-    counts = np.bincount(line_of[starts], minlength=int(line_of[-1]) + 1)
-    return counts[counts > 0]
 
 
 def _amc_slow(path, body: str, line_offset: int, bone_cols: dict, skeleton: Skeleton):
