@@ -99,9 +99,9 @@ def test_jump_keyframes_mark_crouch_takeoff_flight_and_landing(cmu_dir):
         chosen = [e for e in events if e.kind == kind]
         assert chosen, kind
         assert score_frames(chosen, a.selection.keyframes, tol)["hits"] == len(chosen), kind
-    takeoff = min(e.frame for e in events if e.kind == "liftoff")
-    landing = max(e.frame for e in events if e.kind == "touchdown")
-    assert any(takeoff + tol < k < landing - tol for k in a.selection.keyframes)
+    f = a.features
+    lowest_foot = np.minimum(f.column("lfoot_height"), f.column("rfoot_height"))
+    assert lowest_foot[a.selection.keyframes].max() > 0.15  # a keyframe with both feet in the air
 
 
 def test_logical_keyframes_cover_more_events_than_uniform(cmu_dir):
