@@ -20,7 +20,8 @@ class ReadOptions:
     """Reader overrides; ``None`` means "use the file's or guess".
 
     fps : frames per second (AMC has none: 120 is CMU's rate).
-    unit : 'm', 'cm', 'mm', 'in' or a float (metres per file unit) — BVH only.
+    unit : 'm', 'cm', 'mm', 'in', 'cmu' (1/0.45 inch, CMU's own conversions) or a float
+        (metres per file unit) — BVH only.
     up : 'y' or 'z' — BVH only.
     mapping : path of a TOML landmark mapping — BVH only.
     """
