@@ -76,3 +76,89 @@ def keyframes_report(analysis: Analysis) -> dict:
 
 
 # --- rendering composition (render_analysis, summarize) follows below ----------
+
+__all__ += ["Summary", "sheet_input", "render_analysis", "summarize", "write_summary"]
+
+
+@dataclass(frozen=True, eq=False)
+class Summary:
+    """A rendered summary: the analysis, the sheet PNG and its JSON-able sidecar.
+
+    ``sidecar`` = :func:`keyframes_report` + ``camera``, ``scene``, ``layout``,
+    ``view``, ``image`` (size) and ``tiles`` (each tile's frame and box in the sheet).
+    """
+
+    analysis: Analysis
+    png: bytes
+    sidecar: dict
+
+
+def sheet_input(analysis: Analysis):
+    """The :class:`kaihara_kf.sheet.SheetInput` of an analysis."""
+    from .sheet import SheetInput
+
+    poses, sel, clip = analysis.poses, analysis.selection, analysis.clip
+    return SheetInput(
+        name=clip.name or "clip", fps=float(clip.fps), positions=poses.positions, names=tuple(poses.names),
+        parents=poses.parents, landmarks=dict(poses.landmarks), keyframes=sel.keyframes, uniform=sel.uniform,
+        score=sel.score, ground=float(analysis.features.ground),
+        params={"count": sel.count, "auto_count": bool(sel.auto_count),
+                "delta_frames": float(sel.delta), "gamma_frames": float(sel.gamma)})
+
+
+def render_analysis(analysis: Analysis, *, scene="default", layout=None, view="auto", renderer=None) -> Summary:
+    """Camera, meshing, rendering and sheet for an analysis.
+
+    ``scene``: a preset name, a path to a TOML file or a :class:`kaihara_kf.scenes.Scene`;
+    ``layout``: grid | strip | overlay (default: the scene's); ``view``: auto | front |
+    side | top | "AZ,EL"; ``renderer``: a :class:`kaihara_kf.rendering.Renderer`
+    (default: the process-wide OSMesa one).
+    """
+    from .rendering import get_renderer
+    from .scenes import resolve_scene
+    from .sheet import render_sheet
+
+    sc = resolve_scene(scene)
+    if renderer is None:
+        renderer = get_renderer()
+    result = render_sheet(sheet_input(analysis), sc, layout=layout, view=view, renderer=renderer)
+    sidecar = keyframes_report(analysis)
+    sidecar.update(
+        camera=result.camera,
+        scene=sc.to_dict(),
+        layout=result.layout,
+        view=str(view) if not isinstance(view, str) else view,
+        image={"width": result.size[0], "height": result.size[1], "format": "png"},
+        tiles=[{"frame": t.frame, "row": t.row, "box": list(t.box)} for t in result.tiles],
+    )
+    return Summary(analysis=analysis, png=result.png, sidecar=sidecar)
+
+
+def summarize(motion, skeleton=None, *, fps=None, unit=None, up=None, mapping=None, count=None, delta=None,
+              gamma=None, scene="default", layout=None, view="auto", renderer=None, backend=None) -> Summary:
+    """Read, analyse and render one clip: the one call the CLI, archive and service make."""
+    from .camera import parse_view
+    from .scenes import resolve_scene
+
+    # Check the cheap options before the expensive work.
+    sc = resolve_scene(scene)
+    if isinstance(view, str):
+        parse_view(view)
+    if renderer is None:
+        from .rendering import get_renderer
+
+        renderer = get_renderer(backend)
+    analysis = analyse_file(motion, skeleton, fps=fps, unit=unit, up=up, mapping=mapping,
+                            count=count, delta=delta, gamma=gamma)
+    return render_analysis(analysis, scene=sc, layout=layout, view=view, renderer=renderer)
+
+
+def write_summary(summary: Summary, png_path, json_path=None) -> None:
+    """Write the PNG (and the sidecar as JSON when ``json_path`` is given), atomically."""
+    import json
+
+    from .fsutil import atomic_write_bytes, atomic_write_text
+
+    atomic_write_bytes(png_path, summary.png)
+    if json_path is not None:
+        atomic_write_text(json_path, json.dumps(summary.sidecar, indent=2, sort_keys=False) + "\n")

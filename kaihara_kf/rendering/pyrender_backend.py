@@ -1,0 +1,252 @@
+"""pyrender on OSMesa or EGL: the only module that touches OpenGL.
+
+Distribution: ``pyrender2==0.2.2`` (a maintained fork of pyrender that works with
+numpy 2 and PyOpenGL >= 3.1.9; upstream 0.1.45 does not). It is pinned in the
+``render`` extra.
+
+PyOpenGL picks its platform from ``PYOPENGL_PLATFORM`` once, when OpenGL is first
+imported. :func:`resolve_platform` therefore sets it here and only here, right
+before that import, and refuses a value that was already set to something else
+(or an OpenGL already loaded for another platform) with a message that says what
+to do. A missing system library becomes one :class:`RenderBackendError` line
+naming the Debian package to install.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import types
+
+import numpy as np
+
+from ..errors import RenderBackendError
+
+__all__ = ["PLATFORMS", "resolve_platform", "PyrenderRenderer"]
+
+PLATFORMS = ("osmesa", "egl")
+_INSTALL = {
+    "osmesa": "install the OSMesa library (Debian/Ubuntu: apt-get install libosmesa6) or try --backend egl",
+    "egl": "install Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) "
+           "or use --backend osmesa",
+}
+_loaded_platform: str | None = None  # the platform OpenGL was imported with in this process
+
+
+def resolve_platform(backend: str | None) -> str:
+    """Which platform a request gets; raises on a conflict with the environment."""
+    env = os.environ.get("PYOPENGL_PLATFORM")
+    if backend is None:
+        backend = _loaded_platform or (env if env in PLATFORMS else None) or "osmesa"
+        if env and env not in PLATFORMS:
+            raise RenderBackendError(
+                f"PYOPENGL_PLATFORM={env} is set but offscreen rendering needs osmesa or egl: "
+                f"unset it or set it to osmesa or egl")
+    if backend not in PLATFORMS:
+        raise RenderBackendError(f"unknown OpenGL backend '{backend}'; choose osmesa or egl")
+    if env and env != backend:
+        raise RenderBackendError(
+            f"PYOPENGL_PLATFORM={env} conflicts with the requested backend {backend}: "
+            f"unset PYOPENGL_PLATFORM or pass --backend {env}")
+    if _loaded_platform and _loaded_platform != backend:
+        raise RenderBackendError(
+            f"OpenGL is already loaded for {_loaded_platform} in this process; "
+            f"one process renders with one backend (run another process for {backend})")
+    if "OpenGL" in sys.modules and _loaded_platform is None and not env:
+        raise RenderBackendError(
+            "OpenGL was imported before kaihara_kf chose a platform; "
+            f"set PYOPENGL_PLATFORM={backend} before importing OpenGL")
+    return backend
+
+
+def _import_pyrender(platform: str):
+    global _loaded_platform
+    resolve_platform(platform)
+    if _loaded_platform is None:
+        os.environ["PYOPENGL_PLATFORM"] = platform  # before the first OpenGL import, by design
+        _loaded_platform = platform
+    if "pyrender" not in sys.modules and "pyrender.viewer" not in sys.modules:
+        # pyrender's package __init__ imports its pyglet window viewer (~0.15 s and a
+        # display dependency); offscreen rendering never uses it.
+        stub = types.ModuleType("pyrender.viewer")
+
+        class Viewer:  # noqa: D401 - placeholder
+            def __init__(self, *a, **k):
+                raise RuntimeError("the interactive viewer is disabled in kaihara_kf")
+
+        stub.Viewer = Viewer
+        sys.modules["pyrender.viewer"] = stub
+    try:
+        import pyrender
+        from OpenGL import GL  # noqa: F401  - loads the platform library now
+    except ImportError as exc:
+        if getattr(exc, "name", "") in ("pyrender", "OpenGL", "trimesh"):
+            raise RenderBackendError(
+                f"rendering needs the 'render' extra: pip install 'kaihara_kf[render]' ({exc.name} is missing)") from None
+        raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}") from None
+    except Exception:  # PyOpenGL raises assorted errors when the shared library is absent
+        raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}") from None
+    return pyrender
+
+
+def _stable_program_cache(cache):
+    """Wrap pyrender's shader cache so it hits.
+
+    pyrender keys compiled programs by ``OpenGL.contextdata.getContext()``, which
+    under OSMesa is a fresh ctypes pointer object on every call (equal hash,
+    identity equality): every draw call recompiled its shaders (~12 ms each) and
+    the cache grew without bound. This process has one context, so the key drops it.
+    """
+    from pyrender.shader_program import ShaderProgramCache
+
+    class StableProgramCache(ShaderProgramCache):
+        def __init__(self, shader_dir):
+            super().__init__(shader_dir)
+            self._stable = {}
+
+        def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+            key = (vertex_shader, fragment_shader, geometry_shader, tuple(sorted((defines or {}).items())))
+            program = self._stable.get(key)
+            if program is None:
+                program = super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
+                self._stable[key] = program
+            return program
+
+        def clear(self):
+            super().clear()
+            self._stable = {}
+
+    return StableProgramCache(cache.shader_dir)
+
+
+def _srgb_to_linear(rgb) -> list:
+    # pyrender's shader gamma-encodes its output; base colours are linear.
+    return [float(c) ** 2.2 for c in rgb]
+
+
+def _look_pose(direction: np.ndarray) -> np.ndarray:
+    """A node pose whose +z points along ``direction`` (a light shines along its −z)."""
+    z = direction / np.linalg.norm(direction)
+    helper = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.95 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2] = x, np.cross(z, x), z
+    return m
+
+
+class PyrenderRenderer:
+    """One OpenGL context, reused for every tile; instanced unit meshes per colour.
+
+    pyrender's ``OffscreenRenderer`` recreates an OSMesa context (and recompiles
+    every shader) whenever the viewport size changes, and reads OSMesa's front
+    buffer without alpha or multisampling. So this class drives pyrender's public
+    ``Renderer`` on a platform context itself and always renders into pyrender's
+    own 4× multisampled framebuffer (Mesa's OSMesa supports framebuffer objects):
+    any tile size, antialiased, with a real alpha channel, one context.
+    """
+
+    def __init__(self, platform: str = "osmesa"):
+        self.name = platform
+        self._pr = _import_pyrender(platform)
+        self._platform = None
+        self._renderer = None
+        self._materials: dict = {}
+        self._unit = None
+        self._lock = threading.Lock()  # one context: one tile at a time, from any thread
+        self.calls = 0
+        try:
+            if platform == "egl":
+                from pyrender.platforms import egl
+
+                device = egl.get_device_by_index(int(os.environ.get("EGL_DEVICE_ID", "0")))
+                plat = egl.EGLPlatform(64, 64, device=device)
+            else:
+                from pyrender.platforms.osmesa import OSMesaPlatform
+
+                plat = OSMesaPlatform(64, 64)
+            plat.init_context()
+            plat.make_current()
+            self._platform = plat
+            self._renderer = self._pr.Renderer(64, 64)
+            self._renderer._program_cache = _stable_program_cache(self._renderer._program_cache)
+        except Exception as exc:
+            raise RenderBackendError(
+                f"cannot create an offscreen OpenGL context with {platform} ({type(exc).__name__}): "
+                f"{_INSTALL[platform]}") from None
+
+    def _unit_arrays(self):
+        if self._unit is None:
+            from ..meshing import unit_meshes
+
+            self._unit = {
+                name: (np.asarray(m.vertices, np.float32), np.asarray(m.vertex_normals, np.float32),
+                       np.asarray(m.faces, np.uint32))
+                for name, m in zip(("cylinder", "sphere"), unit_meshes())
+            }
+        return self._unit
+
+    def _material(self, rgb):
+        key = tuple(round(c, 6) for c in rgb)
+        mat = self._materials.get(key)
+        if mat is None:
+            mat = self._pr.MetallicRoughnessMaterial(
+                baseColorFactor=_srgb_to_linear(key) + [1.0], metallicFactor=0.0, roughnessFactor=0.75)
+            self._materials[key] = mat
+        return mat
+
+    def build_scene(self, request):
+        pr = self._pr
+        cam = request.camera
+        amb = float(request.ambient)
+        scene = pr.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[amb, amb, amb])
+        units = self._unit_arrays()
+        prims = []
+        for fig in request.figures:
+            for kind, rgb, transforms in fig.parts():
+                v, n, f = units[kind]
+                prims.append(pr.Primitive(positions=v, normals=n, indices=f, material=self._material(rgb),
+                                          poses=np.asarray(transforms, np.float64)))
+        # One mesh node holding every primitive: pyrender draws a mesh's primitives in list
+        # order, but separate mesh nodes in set (memory address) order, and where two
+        # surfaces meet at equal depth that order picks the pixel: bytes would vary by run.
+        if prims:
+            scene.add(pr.Mesh(primitives=prims))
+        view = cam.view
+        # Content lies within distance ± (distance - 1) / 2 of the camera (camera.frame_tiles).
+        camera = pr.OrthographicCamera(xmag=cam.half_width, ymag=cam.half_height,
+                                       znear=0.5, zfar=cam.distance * 2.0 + 1.0)
+        scene.add(camera, pose=cam.pose(request.tile))
+        key_dir = view.back + 0.9 * view.up - 0.6 * view.right
+        fill_dir = view.back + 0.8 * view.right + 0.1 * view.up
+        scene.add(pr.DirectionalLight(color=np.ones(3), intensity=float(request.key)), pose=_look_pose(key_dir))
+        scene.add(pr.DirectionalLight(color=np.ones(3), intensity=float(request.fill)), pose=_look_pose(fill_dir))
+        return scene
+
+    def render(self, request) -> np.ndarray:
+        if self._renderer is None:
+            raise RenderBackendError("this renderer was closed; call get_renderer() again")
+        cam = request.camera
+        scene = self.build_scene(request)
+        flags = self._pr.RenderFlags.OFFSCREEN | self._pr.RenderFlags.RGBA
+        with self._lock:
+            if self._renderer is None:
+                raise RenderBackendError("this renderer was closed; call get_renderer() again")
+            self._platform.make_current()
+            self._renderer.viewport_width, self._renderer.viewport_height = int(cam.width), int(cam.height)
+            color, _ = self._renderer.render(scene, flags)
+            self.calls += 1
+        return np.ascontiguousarray(color, dtype=np.uint8)
+
+    def close(self) -> None:
+        with self._lock:
+            if self._renderer is None:
+                return
+            renderer, self._renderer = self._renderer, None
+            try:
+                self._platform.make_current()
+                renderer.delete()
+            finally:
+                self._platform.delete_context()
+                self._platform = None

@@ -1,0 +1,247 @@
+"""Render presets: ``scenes/*.toml`` loaded into a frozen :class:`Scene`.
+
+A scene file has the tables ``[sheet] [tile] [figure] [lights] [floor] [camera]
+[labels]``; every key is optional and a missing one takes the value of
+``scenes/default.toml`` (the dataclass defaults below equal that file; a test
+checks it). Unknown tables or keys and bad values raise
+:class:`~kaihara_kf.errors.SceneError` naming the file and the key.
+
+``load_scene("paper")`` reads ``scenes/paper.toml``; anything with a path
+separator or a ``.toml`` suffix is read as a path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import SceneError
+
+__all__ = ["Scene", "SheetStyle", "TileStyle", "FigureStyle", "LightStyle", "FloorStyle",
+           "CameraStyle", "LabelStyle", "SCENES_DIR", "scene_names", "load_scene", "resolve_scene"]
+
+#: Where the named presets live (the repository's ``scenes/``).
+SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
+
+LAYOUTS = ("grid", "strip", "overlay")
+FLOORS = ("shadow", "grid", "none")
+
+RGB = tuple  # (r, g, b) ints 0..255
+
+
+@dataclass(frozen=True)
+class SheetStyle:
+    layout: str = "grid"
+    background: RGB = (0xF3, 0xF2, 0xEE)
+    columns: int = 8
+    padding: int = 10
+    header: bool = True
+    plot: bool = True
+    plot_height: int = 132
+    uniform_row: bool = True
+
+
+@dataclass(frozen=True)
+class TileStyle:
+    width: int = 176
+    height: int = 240
+    background: RGB = (0xFF, 0xFF, 0xFF)
+    margin: float = 0.07
+
+
+@dataclass(frozen=True)
+class FigureStyle:
+    left: RGB = (0x2B, 0x6C, 0xC4)
+    right: RGB = (0xE4, 0x6B, 0x28)
+    centre: RGB = (0x8D, 0x8D, 0x8D)
+    radius: float = 0.02
+    joint_scale: float = 1.08
+    head_scale: float = 0.058
+
+
+@dataclass(frozen=True)
+class LightStyle:
+    ambient: float = 0.45
+    key: float = 3.2
+    fill: float = 1.4
+
+
+@dataclass(frozen=True)
+class FloorStyle:
+    kind: str = "shadow"
+    colour: RGB = (0, 0, 0)
+    opacity: float = 0.28
+
+
+@dataclass(frozen=True)
+class CameraStyle:
+    elevation: float = 14.0
+
+
+@dataclass(frozen=True)
+class LabelStyle:
+    size: int = 13
+    colour: RGB = (0x30, 0x30, 0x30)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One render preset. Colours are ``(r, g, b)`` ints; sizes in pixels."""
+
+    name: str = "default"
+    sheet: SheetStyle = field(default_factory=SheetStyle)
+    tile: TileStyle = field(default_factory=TileStyle)
+    figure: FigureStyle = field(default_factory=FigureStyle)
+    lights: LightStyle = field(default_factory=LightStyle)
+    floor: FloorStyle = field(default_factory=FloorStyle)
+    camera: CameraStyle = field(default_factory=CameraStyle)
+    labels: LabelStyle = field(default_factory=LabelStyle)
+
+    def to_dict(self) -> dict:
+        """JSON-able form (colours as ``#rrggbb``) for sidecars."""
+        out: dict = {"name": self.name}
+        for f in dataclasses.fields(self):
+            if f.name == "name":
+                continue
+            table = getattr(self, f.name)
+            out[f.name] = {k: (_hex(v) if _is_colour_key(f.name, k) else v)
+                           for k, v in dataclasses.asdict(table).items()}
+        return out
+
+
+# --- validation -----------------------------------------------------------------
+
+_TABLES = {"sheet": SheetStyle, "tile": TileStyle, "figure": FigureStyle, "lights": LightStyle,
+           "floor": FloorStyle, "camera": CameraStyle, "labels": LabelStyle}
+
+# (kind, lo, hi) per key; kinds: int, float, bool, colour, choice tuple
+_RULES = {
+    "sheet.layout": ("choice", LAYOUTS),
+    "sheet.background": ("colour",),
+    "sheet.columns": ("int", 0, 64),
+    "sheet.padding": ("int", 0, 200),
+    "sheet.header": ("bool",),
+    "sheet.plot": ("bool",),
+    "sheet.plot_height": ("int", 24, 1000),
+    "sheet.uniform_row": ("bool",),
+    "tile.width": ("int", 16, 4096),
+    "tile.height": ("int", 16, 4096),
+    "tile.background": ("colour",),
+    "tile.margin": ("float", 0.0, 0.4),
+    "figure.left": ("colour",),
+    "figure.right": ("colour",),
+    "figure.centre": ("colour",),
+    "figure.radius": ("float", 0.002, 0.2),
+    "figure.joint_scale": ("float", 0.5, 4.0),
+    "figure.head_scale": ("float", 0.0, 0.3),
+    "lights.ambient": ("float", 0.0, 1.0),
+    "lights.key": ("float", 0.0, 50.0),
+    "lights.fill": ("float", 0.0, 50.0),
+    "floor.kind": ("choice", FLOORS),
+    "floor.colour": ("colour",),
+    "floor.opacity": ("float", 0.0, 1.0),
+    "camera.elevation": ("float", -89.0, 89.0),
+    "labels.size": ("int", 6, 96),
+    "labels.colour": ("colour",),
+}
+
+_HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
+
+
+def _is_colour_key(table: str, key: str) -> bool:
+    return _RULES.get(f"{table}.{key}", ("",))[0] == "colour"
+
+
+def _hex(rgb) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*rgb)
+
+
+def _check(path, key: str, value):
+    rule = _RULES[key]
+    kind = rule[0]
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise SceneError(path, key, f"expected true or false, got {value!r}")
+        return value
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SceneError(path, key, f"expected a whole number, got {value!r}")
+        if not rule[1] <= value <= rule[2]:
+            raise SceneError(path, key, f"must be between {rule[1]} and {rule[2]}, got {value}")
+        return value
+    if kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(path, key, f"expected a number, got {value!r}")
+        value = float(value)
+        if not rule[1] <= value <= rule[2]:  # also rejects nan
+            raise SceneError(path, key, f"must be between {rule[1]:g} and {rule[2]:g}, got {value:g}")
+        return value
+    if kind == "colour":
+        m = _HEX.match(value) if isinstance(value, str) else None
+        if not m:
+            raise SceneError(path, key, f"expected a colour like \"#3366cc\", got {value!r}")
+        h = m.group(1)
+        return (int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16))
+    choices = rule[1]
+    if value not in choices:
+        raise SceneError(path, key, f"expected one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def scene_from_mapping(data: dict, *, path=None, name: str = "custom") -> Scene:
+    """Validate a parsed TOML mapping into a :class:`Scene` (missing keys → defaults)."""
+    tables = {}
+    for tname, tvalue in data.items():
+        if tname not in _TABLES:
+            raise SceneError(path, tname, f"unknown table; known: {', '.join(_TABLES)}")
+        if not isinstance(tvalue, dict):
+            raise SceneError(path, tname, "expected a table like [" + tname + "]")
+        cls = _TABLES[tname]
+        known = [f.name for f in dataclasses.fields(cls)]
+        values = {}
+        for key, value in tvalue.items():
+            if key not in known:
+                raise SceneError(path, f"{tname}.{key}", f"unknown key; known in [{tname}]: {', '.join(known)}")
+            values[key] = _check(path, f"{tname}.{key}", value)
+        tables[tname] = cls(**values)
+    return Scene(name=name, **tables)
+
+
+def scene_names() -> list[str]:
+    return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+
+
+def load_scene(spec: str | Path) -> Scene:
+    """A scene by preset name (``scenes/NAME.toml``) or by path."""
+    import tomllib
+
+    text = str(spec)
+    if isinstance(spec, Path) or "/" in text or "\\" in text or text.endswith(".toml"):
+        path = Path(spec)
+        name = path.stem
+    else:
+        path = SCENES_DIR / f"{text}.toml"
+        name = text
+        if not path.is_file():
+            raise SceneError(None, None, f"no scene named '{text}'; choose one of "
+                             f"{', '.join(scene_names()) or '(none found)'} or give a path to a .toml file")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise SceneError(path, None, f"cannot read scene file ({exc.strerror or exc})") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise SceneError(path, None, f"not valid TOML: {exc}") from None
+    return scene_from_mapping(data, path=path, name=name)
+
+
+def resolve_scene(scene) -> Scene:
+    """Accept a :class:`Scene`, a preset name or a path."""
+    if isinstance(scene, Scene):
+        return scene
+    if scene is None:
+        return load_scene("default")
+    return load_scene(scene)

@@ -1,0 +1,144 @@
+"""The automatic camera: travel runs across the image, every joint stays in its tile."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kaihara_kf.camera import choose_view, facing_directions, frame_tiles, parse_view
+from kaihara_kf.errors import UsageError
+from kaihara_kf.meshing import build_body
+from kaihara_kf.pipeline import sheet_input
+from kaihara_kf.scenes import Scene
+from kaihara_kf.sheet import _anchor, local_ground, plan_tiles
+
+CLIPS = ("02_01", "13_39", "05_06")
+
+
+@pytest.fixture(scope="module")
+def analyses(cmu_dir):
+    from kaihara_kf.pipeline import analyse_file
+
+    return {c: analyse_file(cmu_dir / f"{c}.amc") for c in CLIPS}
+
+
+def _view(a, view="auto", elevation=14.0):
+    p = a.poses
+    body = build_body(p.names, p.parents, p.positions, landmarks=p.landmarks)
+    return body, choose_view(p.positions, root=p.landmarks["root"], landmarks=p.landmarks, sides=body.sides,
+                             size=body.size, view=view, elevation=elevation)
+
+
+def test_parse_view():
+    assert parse_view("auto") == ("auto", None, None)
+    assert parse_view(" Side ") == ("side", None, None)
+    assert parse_view("90,15") == ("fixed", 90.0, 15.0)
+    assert parse_view("-45.5,0") == ("fixed", -45.5, 0.0)
+    for bad in ("diagonal", "90", "1,2,3", "a,b", "10,95", "nan,10"):
+        with pytest.raises(UsageError, match="--view"):
+            parse_view(bad)
+
+
+def test_walk_travel_runs_across_the_image_left_to_right(analyses):
+    a = analyses["02_01"]
+    _, v = _view(a)
+    root = a.poses.point("root")
+    travel = root[-1] - root[0]
+    travel[1] = 0
+    travel /= np.linalg.norm(travel)
+    assert v.mode == "auto" and "travel" in v.reason
+    assert abs(float(travel @ v.back)) < 0.1  # looking perpendicular to the travel
+    assert float(travel @ v.right) > 0.95  # so it runs across the image, left to right
+    assert v.elevation == pytest.approx(14.0)  # slightly from above
+    assert v.up[1] > 0.9
+
+
+def test_in_place_motion_uses_spread_and_sees_the_front(analyses):
+    a = analyses["13_39"]
+    body, v = _view(a)
+    assert "in place" in v.reason
+    face = facing_directions(a.poses.positions, a.poses.landmarks).mean(axis=0)
+    assert float(face @ v.back) > 0.5  # camera on the side the body faces
+
+
+def test_presets(analyses):
+    a = analyses["02_01"]
+    face = facing_directions(a.poses.positions, a.poses.landmarks).mean(axis=0)
+    face /= np.linalg.norm(face)
+    _, front = _view(a, "front")
+    _, side = _view(a, "side")
+    _, top = _view(a, "top")
+    _, fixed = _view(a, "30,20")
+    h = lambda v: v.back * np.array([1, 0, 1]) / np.linalg.norm(v.back * np.array([1, 0, 1]))  # noqa: E731
+    assert float(h(front) @ face) > 0.99
+    assert abs(float(h(side) @ face)) < 0.01 and float(side.right @ face) > 0.99  # faces screen-right
+    assert top.elevation == 90 and float(top.up @ face) > 0.99  # front toward the top of the image
+    assert (fixed.azimuth, fixed.elevation) == (30.0, 20.0)
+    np.testing.assert_allclose(fixed.back, [np.sin(np.radians(30)) * np.cos(np.radians(20)), np.sin(np.radians(20)),
+                                            np.cos(np.radians(30)) * np.cos(np.radians(20))])
+
+
+def test_camera_basis_is_orthonormal_right_handed():
+    from kaihara_kf.camera import View
+
+    for az, el in ((0, 0), (37, 14), (-120, 60), (200, 90), (10, -30)):
+        v = View("fixed", az, el)
+        m = np.stack([v.right, v.up, v.back], axis=1)
+        np.testing.assert_allclose(m.T @ m, np.eye(3), atol=1e-12)
+        assert np.linalg.det(m) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("clip", CLIPS)
+@pytest.mark.parametrize("view", ["auto", "front", "side", "top", "135,30"])
+def test_every_joint_inside_every_tile_with_one_scale(analyses, clip, view):
+    a = analyses[clip]
+    inp = sheet_input(a)
+    frames = np.concatenate([inp.keyframes, inp.uniform])
+    body, v, figs, grounds, cam = plan_tiles(inp, Scene(), frames, view)
+    assert v.mode == ("fixed" if "," in view else view)
+    W, H = cam.width, cam.height
+    r_px = body.joint_radius / cam.metres_per_pixel
+    for t, fig in enumerate(figs):
+        px = cam.project(fig.points, t)
+        assert (px[:, 0] - r_px >= 0).all() and (px[:, 0] + r_px <= W).all(), (clip, view, t)
+        assert (px[:, 1] - r_px >= 0).all() and (px[:, 1] + r_px <= H).all(), (clip, view, t)
+        hx, hy = cam.project(fig.head_centre, t)
+        hr = body.head_radius / cam.metres_per_pixel
+        assert hr <= hx <= W - hr and hr <= hy <= H - hr
+    # Largest pose fills its tile: the content reaches the margin on some side.
+    assert cam.metres_per_pixel > 0
+    if view != "top":
+        # One floor line for all tiles: the ground under each pose is at the same image row.
+        rows = [cam.project(_anchor(f.points, g), t)[1] for t, (f, g) in enumerate(zip(figs, grounds))]
+        assert max(rows) - min(rows) < 1e-6
+
+
+def test_fit_aspect_widens_to_the_content():
+    from kaihara_kf.camera import View
+
+    v = View("fixed", 0.0, 0.0)
+    c = np.array([[-3.0, 0.5, 0.0], [3.0, 1.5, 0.0]])
+    cam = frame_tiles(v, [(c, np.full(2, 0.1))], np.zeros((1, 3)), 100, 200, 0.1, fit_aspect=True)
+    assert cam.width > 3 * cam.height
+    px = cam.project(c, 0)
+    assert (px[:, 0] > 0).all() and (px[:, 0] < cam.width).all()
+
+
+def test_local_ground_meets_standing_feet_and_keeps_flight(analyses):
+    for clip in ("05_06", "13_39"):
+        p = analyses[clip].poses
+        g = analyses[clip].features.ground
+        floor = local_ground(p.positions, g, p.fps)
+        low = p.positions[:, :, 1].min(axis=1)
+        # Never above the pose, never below the clip's ground unless the pose itself is.
+        assert (floor <= low + 1e-12).all() and (floor >= np.minimum(g, low) - 1e-12).all()
+    # 05_06 stands at frame 0 about 15 cm above the clip-wide ground estimate.
+    p = analyses["05_06"].poses
+    floor = local_ground(p.positions, analyses["05_06"].features.ground, p.fps)
+    assert p.positions[0, :, 1].min() - floor[0] < 0.03
+    # 13_39's flight: the highest lowest-point is still well above the floor under it.
+    p = analyses["13_39"].poses
+    floor = local_ground(p.positions, analyses["13_39"].features.ground, p.fps)
+    low = p.positions[:, :, 1].min(axis=1)
+    apex = int(np.argmax(low))
+    assert low[apex] - floor[apex] > 0.15

@@ -1,0 +1,215 @@
+"""Real offscreen OpenGL (OSMesa; EGL once): figures in every tile, determinism, errors, the CLI."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from kaihara_kf.pipeline import render_analysis, sheet_input
+from kaihara_kf.scenes import Scene
+
+REPO = Path(__file__).resolve().parent.parent
+PY = sys.executable
+
+
+def _run(args, env=None, code=None):
+    e = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+    e.update(env or {})
+    cmd = [PY, "-c", code] if code else [PY, "-m", "kaihara_kf", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, env=e, cwd=REPO, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    from kaihara_kf.rendering import get_renderer
+
+    return get_renderer("osmesa")
+
+
+@pytest.fixture(scope="module")
+def walk(cmu_dir):
+    from kaihara_kf.pipeline import analyse_file
+
+    return analyse_file(cmu_dir / "02_01.amc")
+
+
+def test_one_renderer_per_process(renderer):
+    from kaihara_kf.rendering import Renderer, get_renderer
+
+    assert get_renderer() is renderer and get_renderer("osmesa") is renderer
+    assert isinstance(renderer, Renderer) and renderer.name == "osmesa"
+
+
+@pytest.mark.parametrize("clip", ["02_01", "13_39", "05_06"])
+def test_figure_in_and_inside_every_tile(cmu_dir, renderer, clip):
+    from kaihara_kf.pipeline import analyse_file
+
+    a = analyse_file(cmu_dir / f"{clip}.amc")
+    s = render_analysis(a, renderer=renderer)
+    arr = np.asarray(Image.open(io.BytesIO(s.png)).convert("RGB")).astype(int)
+    bg = np.array(Scene().tile.background)
+    assert len(s.sidecar["tiles"]) == 2 * a.selection.count
+    for tile in s.sidecar["tiles"]:
+        x0, y0, x1, y1 = tile["box"]
+        crop = arr[y0:y1, x0:x1]
+        figure = np.abs(crop - bg).sum(axis=-1) > 90  # coloured limbs, not the faint shadow
+        assert figure.mean() > 0.02, tile  # a real figure in every tile
+        # Fully inside: the outermost pixel ring is background (shadow at most).
+        ring = np.concatenate([figure[0], figure[-1], figure[:, 0], figure[:, -1]])
+        assert not ring.any(), tile
+
+
+def test_render_alpha_and_colours(walk, renderer):
+    """The backend returns premultiplied RGBA with a transparent background and both side colours."""
+    from kaihara_kf.camera import choose_view, frame_tiles
+    from kaihara_kf.meshing import build_body, build_figures
+    from kaihara_kf.rendering import RenderRequest
+
+    p = walk.poses
+    body = build_body(p.names, p.parents, p.positions, landmarks=p.landmarks)
+    view = choose_view(p.positions, landmarks=p.landmarks, size=body.size)
+    colours = np.array([[0.5, 0.5, 0.5], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    figs = build_figures(body, p.positions[[50]], colours)
+    cam = frame_tiles(view, [figs[0].extent_points()], p.positions[[50], 0], 120, 160, 0.1)
+    rgba = renderer.render(RenderRequest(figures=tuple(figs), camera=cam))
+    assert rgba.shape == (160, 120, 4) and rgba.dtype == np.uint8
+    alpha = rgba[..., 3]
+    assert alpha[0].max() == 0 and alpha[:, 0].max() == 0 and 0.03 < (alpha > 0).mean() < 0.5
+    assert (rgba[..., :3] <= alpha[..., None]).all()  # premultiplied
+    solid = alpha == 255
+    blue = solid & (rgba[..., 2] > 2 * rgba[..., 0])
+    red = solid & (rgba[..., 0] > 2 * rgba[..., 2])
+    assert blue.sum() > 50 and red.sum() > 50  # left and right limbs in their own colours
+    # Reused context, other tile sizes, same answer for the same request.
+    again = renderer.render(RenderRequest(figures=tuple(figs), camera=cam))
+    assert np.array_equal(rgba, again)
+
+
+def test_same_input_same_bytes_in_process_and_across_processes(walk, renderer, tmp_path, cmu_dir):
+    a = render_analysis(walk, scene="thumbnail", layout="strip", renderer=renderer).png
+    # Other sheets in between (other sizes, many draws) must not change the next one's bytes.
+    render_analysis(walk, renderer=renderer)
+    render_analysis(walk, layout="overlay", renderer=renderer)
+    b = render_analysis(walk, scene="thumbnail", layout="strip", renderer=renderer).png
+    assert a == b
+    outs = []
+    for i in range(3):
+        out = tmp_path / f"t{i}.png"
+        r = _run(["thumbnail", str(cmu_dir / "02_01.amc"), "-o", str(out)])
+        assert r.returncode == 0, r.stderr
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1] == outs[2] == a
+
+
+def test_render_cli_writes_sheet_and_sidecar(cmu_dir, tmp_path):
+    out = tmp_path / "sheet.png"
+    r = _run(["render", str(cmu_dir / "02_01.amc"), "-o", str(out), "--layout", "overlay", "--view", "auto",
+              "--count", "5", "--json"])
+    assert r.returncode == 0, r.stderr
+    side = json.loads(out.with_suffix(".json").read_text())
+    assert side["params"]["count"] == 5 and len(side["keyframes"]) == 5
+    assert side["layout"] == "overlay" and side["camera"]["mode"] == "auto" and side["scene"]["name"] == "default"
+    img = Image.open(out)
+    assert img.size == (side["image"]["width"], side["image"]["height"])
+
+
+def test_egl_backend(cmu_dir, tmp_path):
+    out = tmp_path / "egl.png"
+    r = _run(["thumbnail", str(cmu_dir / "02_01.amc"), "-o", str(out), "--backend", "egl"])
+    assert r.returncode == 0, r.stderr
+    assert Image.open(out).size[0] > 200
+
+
+@pytest.mark.parametrize("args, env, words", [
+    (["--backend", "osmesa"], {"PYOPENGL_PLATFORM": "egl"}, "PYOPENGL_PLATFORM=egl conflicts"),
+    ([], {"PYOPENGL_PLATFORM": "glx"}, "PYOPENGL_PLATFORM=glx"),
+    (["--view", "diagonal"], {}, "--view"),
+    (["--scene", "nope"], {}, "no scene named 'nope'"),
+])
+def test_cli_errors_are_one_line_exit_2(cmu_dir, tmp_path, args, env, words):
+    r = _run(["render", str(cmu_dir / "02_01.amc"), "-o", str(tmp_path / "x.png"), *args], env=env)
+    assert r.returncode == 2, r.stderr
+    assert words in r.stderr and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_bad_scene_file_is_rejected_naming_file_and_key(cmu_dir, tmp_path):
+    bad = tmp_path / "mine.toml"
+    bad.write_text("[figure]\ncolour = '#ff0000'\n")
+    r = _run(["render", str(cmu_dir / "02_01.amc"), "-o", str(tmp_path / "x.png"), "--scene", str(bad)])
+    assert r.returncode == 2 and "mine.toml" in r.stderr and "'figure.colour'" in r.stderr
+
+
+def test_missing_osmesa_says_what_to_install(cmu_dir, tmp_path):
+    code = (
+        "import ctypes, sys\n"
+        "orig = ctypes.CDLL.__init__\n"
+        "def init(self, name, *a, **k):\n"
+        "    if name and 'osmesa' in str(name).lower():\n"
+        "        raise OSError(str(name) + ': cannot open shared object file')\n"
+        "    orig(self, name, *a, **k)\n"
+        "ctypes.CDLL.__init__ = init\n"
+        "from kaihara_kf.cli import main\n"
+        f"sys.exit(main(['thumbnail', {str(cmu_dir / '02_01.amc')!r}, '-o', {str(tmp_path / 'x.png')!r}]))\n"
+    )
+    r = _run([], code=code)
+    assert r.returncode == 2, r.stderr
+    assert "apt-get install libosmesa6" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_imports_stay_light_and_set_no_environment():
+    code = (
+        "import os, sys\n"
+        "import kaihara_kf, kaihara_kf.sheet, kaihara_kf.rendering, kaihara_kf.camera, kaihara_kf.meshing\n"
+        "import kaihara_kf.scenes, kaihara_kf.pipeline\n"
+        "heavy = [m for m in ('OpenGL', 'pyrender', 'trimesh', 'PIL') if m in sys.modules]\n"
+        "print(heavy, os.environ.get('PYOPENGL_PLATFORM'))\n"
+    )
+    r = _run([], code=code)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[] None"
+
+
+def test_demo(tmp_path, cmu_dir, assets_dir):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    r = _run(["demo", "-o", str(tmp_path / "none"), "--assets", str(empty)])
+    assert r.returncode == 2 and "no sample clips" in r.stderr
+    samples = tmp_path / "samples"
+    samples.mkdir()
+    for name in ("02.asf", "02_01.amc"):
+        (samples / name).symlink_to(cmu_dir / name)
+    r = _run(["demo", "-o", str(tmp_path / "demo"), "--assets", str(samples)])
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "demo" / "02_01.png").is_file() and (tmp_path / "demo" / "02_01.json").is_file()
+    # The built-in samples, once they are in assets/.
+    clips = sorted(p.stem for p in assets_dir.glob("*.amc"))
+    r = _run(["demo", "-o", str(tmp_path / "builtin")])
+    if clips:
+        assert r.returncode == 0, r.stderr
+        assert sorted(p.stem for p in (tmp_path / "builtin").glob("*.png")) == clips
+    else:
+        assert r.returncode == 2 and "no sample clips" in r.stderr
+
+
+def test_threads_share_one_renderer(walk, renderer):
+    import threading
+
+    ref = render_analysis(walk, scene="thumbnail", renderer=renderer).png
+    out = []
+    threads = [threading.Thread(target=lambda: out.append(render_analysis(walk, scene="thumbnail",
+                                                                           renderer=renderer).png))
+               for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert out == [ref] * 3
