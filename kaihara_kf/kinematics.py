@@ -39,7 +39,6 @@ def _local_rotations(sk, values: np.ndarray) -> np.ndarray:
     """``(P, F, 3, 3)`` local rotation of every point (point-major), batched by rotation order."""
     n_frames, n_points = values.shape[0], sk.n_points
     local = np.empty((n_points, n_frames, 3, 3))
-    local[:] = np.eye(3)
     groups: dict[str, list[tuple[int, list[int], list[int]]]] = {}
     bvh = sk.convention == "bvh"
     for p, (chans, sl) in enumerate(zip(sk.channels, sk.channel_slices())):
@@ -52,12 +51,17 @@ def _local_rotations(sk, values: np.ndarray) -> np.ndarray:
         order = _full_order(letters)
         slots = [order.index(c) for c in letters]
         groups.setdefault(order, []).append((p, cols, slots))
+    rotating = {m[0] for members in groups.values() for m in members}
+    fixed = [p for p in range(n_points) if p not in rotating]
+    if fixed:
+        local[fixed] = np.eye(3)
     for order, members in groups.items():
         points = [m[0] for m in members]
         angles = np.zeros((len(members), n_frames, 3))
         for g, (_, cols, slots) in enumerate(members):
             angles[g][:, slots] = values[:, cols]
-        R = euler_to_matrix(angles * sk.angle_to_radians, order)
+        angles *= sk.angle_to_radians
+        R = euler_to_matrix(angles, order)
         if not bvh:
             # C @ R @ C.T is linear in R: vec(C R C^T) = kron(C, C) vec(R), one large
             # product per point instead of two tiny ones per frame.

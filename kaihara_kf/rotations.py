@@ -68,9 +68,11 @@ def _euler3(angles: np.ndarray, order: str) -> np.ndarray:
     """
     idx = [_AXIS[c.lower()] for c in order]
     cyclic = (idx[1] - idx[0]) % 3 == 1
-    a = angles if cyclic else -angles
-    cx, cy, cz = np.cos(a[..., 0]), np.cos(a[..., 1]), np.cos(a[..., 2])
-    sx, sy, sz = np.sin(a[..., 0]), np.sin(a[..., 1]), np.sin(a[..., 2])
+    # Angle-major copy so every trig call and product below runs on contiguous memory.
+    a = np.moveaxis(angles if cyclic else -angles, -1, 0)
+    c, s = np.cos(a), np.sin(a)
+    cx, cy, cz = c
+    sx, sy, sz = s
     out = np.empty(angles.shape[:-1] + (3, 3))
     i, j, k = idx
     sysz, sycz = sy * sz, sy * cz

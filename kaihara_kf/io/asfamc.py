@@ -412,75 +412,87 @@ def _lazy_lines(text: str):
         start = end
 
 
-_BLANK = np.zeros(256, dtype=bool)
-_BLANK[[9, 10, 13, 32]] = True
+_NAME_START = np.zeros(256, dtype=bool)
+_NAME_START[[*range(65, 91), *range(97, 123), 95]] = True
+_NAME_WINDOW = 32
 
 
 def _amc_fast(raw: bytes, bone_cols: dict, n_channels: int):
     """Bulk parse of a regular body (every frame lists the same bones); None if irregular.
 
-    Works on the raw bytes with numpy: line starts, the name at the head of each
-    line (compared as a byte matrix), token counts per line, then one numeric
-    conversion of everything that is not a name.
+    Works on the raw bytes with numpy: line starts, the bone name at the head of
+    each line (compared as a byte matrix against the first frame's), the token
+    count of every line, then one C-level numeric parse with one row per frame.
     """
+    import io
+
     b = np.frombuffer(raw, dtype=np.uint8)
     if b.size == 0:
         return None
     newline = np.flatnonzero(b == 10)
     starts = np.concatenate(([0], newline + 1))
     starts = starts[starts < b.size]
-    space = _BLANK[b]
-    ws_pos = np.flatnonzero(space)
-    # End of each line's first token (no leading blanks in a regular body).
-    first_end = ws_pos[np.minimum(np.searchsorted(ws_pos, starts), ws_pos.size - 1)] if ws_pos.size else starts
-    first_end = np.where(first_end < starts, b.size, first_end)
     head = b[starts]
-    if np.any(space[starts]):
-        return None  # blank lines or indentation: let the careful path handle them
-    is_name = ((head >= 65) & (head <= 90)) | ((head >= 97) & (head <= 122)) | (head == 95)
+    if (head <= 32).any():
+        return None  # blank lines or indentation: the careful path handles them
+    is_name = _NAME_START[head]
     marker_lines = np.flatnonzero(~is_name)
     n_frames = marker_lines.size
     if n_frames == 0 or marker_lines[0] != 0:
         return None
     per_frame = int(marker_lines[1]) - 1 if n_frames > 1 else int(starts.size) - 1
-    if starts.size != n_frames * (per_frame + 1):
+    if per_frame < 1 or starts.size != n_frames * (per_frame + 1):
         return None
     if not np.array_equal(marker_lines, np.arange(n_frames) * (per_frame + 1)):
         return None
-    # Names of the first frame, then an exact byte-matrix comparison for all frames.
-    lengths = first_end - starts
-    width = int(lengths.max())
-    grid = np.minimum(starts[:, None] + np.arange(width), b.size - 1)
-    names_bytes = np.where(np.arange(width) < lengths[:, None], b[grid], 0).reshape(n_frames, per_frame + 1, width)
-    if not (names_bytes[:, 1:, :] == names_bytes[0, 1:, :]).all():
+    # The first bytes of every bone line, one column at a time: the name and the blank after it.
+    name_lines = starts[is_name]
+    first = b[np.minimum(starts[1:per_frame + 1, None] + np.arange(_NAME_WINDOW), b.size - 1)]
+    width = int((first <= 32).argmax(axis=1).max()) + 1  # longest name in frame 1, plus its blank
+    last = b.size - 1
+    chunk = np.empty((name_lines.size, width), dtype=np.uint8)
+    for k in range(width):  # a dozen columns, each vectorised over all lines
+        chunk[:, k] = b[np.minimum(name_lines + k, last)]
+    blank = chunk <= 32
+    length = blank.argmax(axis=1)
+    if not blank.any(axis=1).all():
+        return None  # a name longer than the first frame's: not regular
+    in_name = np.arange(width) < length[:, None]
+    names = np.where(in_name, chunk, 0).reshape(n_frames, per_frame, width)
+    if not (names == names[0]).all():
         return None
-    pattern = [bytes(row[row > 0]).decode("utf-8", "replace") for row in names_bytes[0, 1:, :]]
+    pattern = [bytes(row[row > 0]).decode("utf-8", "replace") for row in names[0]]
     if len(set(pattern)) != per_frame or any(name not in bone_cols for name in pattern):
         return None
     widths = [len(bone_cols[name]) for name in pattern]
     if 0 in widths:
         return None
-    covered = np.concatenate([bone_cols[name] for name in pattern]) if pattern else np.zeros(0, np.int64)
+    covered = np.concatenate([bone_cols[name] for name in pattern])
     if covered.size != n_channels:
         return None  # some bone with dof never appears: the careful path warns and holds it
-    # Token count of every line must be exactly 1 (frame) or 1 + dof (bone line).
-    token_pos = np.flatnonzero(~space & np.concatenate(([True], space[:-1])))
-    counts = np.diff(np.searchsorted(token_pos, np.concatenate((starts, [b.size]))))
+    # Token count of every line must be exactly 1 (frame number) or 1 + dof (bone line).
+    solid = b > 32  # blank = space, tab, CR, LF (and other control bytes, as str.split does)
+    token_start = np.flatnonzero(solid[1:] & ~solid[:-1]) + 1
+    if solid[0]:
+        token_start = np.concatenate(([0], token_start))
+    counts = np.diff(np.searchsorted(token_start, np.concatenate((starts, [b.size]))))
     expected = np.tile(np.array([1] + [1 + w for w in widths]), n_frames)
     if not np.array_equal(counts, expected):
         return None
-    # Blank out the names (their bytes are already indexed by ``grid``), convert the rest at once.
+    # Blank the names and join each frame's lines into one row, then parse in C.
     numeric = b.copy()
-    in_name = (np.arange(width) < lengths[:, None]) & is_name[:, None]
-    numeric[grid[in_name]] = 32
+    for k in range(width):
+        numeric[name_lines[length > k] + k] = 32
+    numeric[b == 13] = 32
+    numeric[newline] = 32
+    numeric[starts[marker_lines[1:]] - 1] = 10
+    row = 1 + sum(widths)
     try:
-        numbers = np.fromstring(numeric.tobytes(), dtype=np.float64, sep=" ")
+        table = np.loadtxt(io.BytesIO(numeric.tobytes()), dtype=np.float64, ndmin=2, comments=None)
     except ValueError:
         return None
-    row = 1 + sum(widths)
-    if numbers.size != n_frames * row or not np.isfinite(numbers).all():
+    if table.shape != (n_frames, row) or not np.isfinite(table).all():
         return None
-    table = numbers.reshape(n_frames, row)
     frame_numbers = table[:, 0]
     if n_frames > 1 and not np.all(np.diff(frame_numbers) == 1):
         return None  # the careful path explains the jump
