@@ -46,7 +46,7 @@ def _add_motion_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("motion", metavar="MOTION", help="motion file (.amc, .bvh)")
     p.add_argument("--skeleton", metavar="ASF", help="skeleton for .amc (default: SS.asf beside SS_TT.amc)")
     p.add_argument("--fps", type=_positive_float, metavar="HZ", help="frame rate (AMC default 120)")
-    p.add_argument("--unit", metavar="UNIT", help="BVH length unit: m, cm, mm, in or metres per unit (default: guessed)")
+    p.add_argument("--unit", metavar="UNIT", help="BVH length unit: m, cm, mm, in, cmu (1/0.45 in) or metres per unit (default: guessed)")
     p.add_argument("--up", choices=("y", "z"), help="BVH up axis (default: detected)")
     p.add_argument("--mapping", metavar="TOML", help="BVH landmark mapping file for unknown joint names")
 
@@ -118,10 +118,7 @@ def _cmd_positions(args) -> int:
     if out.suffix.lower() == ".csv":
         header = ["frame"] + [f"{n}_{a}" for n in poses.names for a in "xyz"]
         flat = poses.positions.reshape(poses.n_frames, -1)
-        table = np.column_stack([np.arange(poses.n_frames), flat])
-        lines = [",".join(header)]
-        lines += [",".join(row) for row in np.char.mod("%.9g", table).tolist()]
-        atomic_write_text(out, "\n".join(lines) + "\n")
+        atomic_write_text(out, _csv(header, np.column_stack([np.arange(poses.n_frames), flat])))
     else:
         import io
 
@@ -147,12 +144,17 @@ def _cmd_features(args) -> int:
     clip = _load(args)
     _warn(clip)
     feats = compute_features(forward_kinematics(clip))
-    table = np.column_stack([np.arange(clip.n_frames), np.arange(clip.n_frames) / clip.fps, feats.values])
-    lines = [",".join(("frame", "time_s") + tuple(feats.names))]
-    body = np.char.mod("%.9g", table)
-    lines += [",".join(row) for row in body.tolist()]
-    atomic_write_text(args.output, "\n".join(lines) + "\n")
+    frames = np.arange(clip.n_frames)
+    table = np.column_stack([frames, frames / clip.fps, feats.values])
+    atomic_write_text(args.output, _csv(("frame", "time_s") + tuple(feats.names), table))
     return 0
+
+
+def _csv(header, table) -> str:
+    import numpy as np
+
+    rows = [",".join(header)] + [",".join(row) for row in np.char.mod("%.9g", table).tolist()]
+    return "\n".join(rows) + "\n"
 
 
 # --- rendering commands (render, thumbnail, demo) ------------------------------
@@ -162,15 +164,27 @@ def _add_render(sub) -> None:
     _add_motion_args(p)
     _add_selection_args(p)
     p.add_argument("-o", "--output", required=True, metavar="SHEET.png")
-    p.add_argument("--scene", default="default", metavar="NAME|PATH")
-    p.add_argument("--layout", choices=("grid", "strip", "overlay"))
-    p.add_argument("--view", default="auto", metavar="auto|front|side|top|AZ,EL")
-    p.add_argument("--backend", choices=("osmesa", "egl"))
+    p.add_argument("--scene", default="default", metavar="NAME|PATH",
+                   help="render preset: default, thumbnail, paper or a .toml file (see scenes/)")
+    p.add_argument("--layout", choices=("grid", "strip", "overlay"),
+                   help="grid: keyframes above evenly spaced frames; strip: one row; overlay: one image "
+                        "along the path of travel (default: the scene's)")
+    p.add_argument("--view", default="auto", metavar="auto|front|side|top|AZ,EL",
+                   help="camera: auto (chosen from the motion), front, side, top or azimuth,elevation in degrees")
+    p.add_argument("--backend", choices=("osmesa", "egl"), help="offscreen OpenGL (default osmesa)")
     p.add_argument("--json", action="store_true", help="also write SHEET.json beside the image")
 
 
 def _cmd_render(args) -> int:
-    raise NotImplementedError("render")
+    from .pipeline import summarize, write_summary
+
+    summary = summarize(args.motion, args.skeleton, fps=args.fps, unit=args.unit, up=args.up, mapping=args.mapping,
+                        count=args.count, delta=args.delta, gamma=args.gamma, scene=args.scene,
+                        layout=args.layout, view=args.view, backend=args.backend)
+    _warn(summary.analysis.clip)
+    out = Path(args.output)
+    write_summary(summary, out, out.with_suffix(".json") if args.json else None)
+    return 0
 
 
 def _add_thumbnail(sub) -> None:
@@ -184,17 +198,33 @@ def _add_thumbnail(sub) -> None:
 
 
 def _cmd_thumbnail(args) -> int:
-    raise NotImplementedError("thumbnail")
+    args.scene, args.layout = "thumbnail", "strip"
+    return _cmd_render(args)
 
 
 def _add_demo(sub) -> None:
     p = sub.add_parser("demo", help="summarise the built-in sample in assets/")
     p.add_argument("-o", "--output", default="demo-out", metavar="DIR")
     p.add_argument("--backend", choices=("osmesa", "egl"))
+    p.add_argument("--assets", metavar="DIR", help=argparse.SUPPRESS)  # tests point it at other samples
 
 
 def _cmd_demo(args) -> int:
-    raise NotImplementedError("demo")
+    from .errors import UsageError
+    from .pipeline import summarize, write_summary
+
+    assets = Path(args.assets) if args.assets else Path(__file__).resolve().parent.parent / "assets"
+    clips = sorted(p for p in assets.glob("*") if p.suffix.lower() in (".amc", ".bvh"))
+    if not clips:
+        raise UsageError(f"no sample clips (.amc, .bvh) in {assets}: reinstall from a full checkout")
+    out = Path(args.output)
+    for clip in clips:  # a few samples, one renderer for all
+        summary = summarize(clip, backend=args.backend)
+        _warn(summary.analysis.clip)
+        png = out / f"{clip.stem}.png"
+        write_summary(summary, png, png.with_suffix(".json"))
+        print(png)
+    return 0
 
 
 # --- archive ------------------------------------------------------------------
@@ -203,27 +233,59 @@ def _add_archive(sub) -> None:
     p = sub.add_parser("archive", help="summarise every clip under SRC into OUT (resumable, parallel)")
     p.add_argument("src", metavar="SRC")
     p.add_argument("out", metavar="OUT")
-    p.add_argument("--workers", type=_positive_int, metavar="N")
+    p.add_argument("--workers", type=_positive_int, metavar="N",
+                   help="local worker processes (default: one per core)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler, e.g. tcp://127.0.0.1:8786")
-    p.add_argument("--scene", default="default", metavar="NAME|PATH")
+    p.add_argument("--scene", default="default", metavar="NAME|PATH", help="render preset for the sheets")
     p.add_argument("--force", action="store_true", help="redo clips that are up to date")
+    p.add_argument("--backend", choices=("osmesa", "egl"), help="OpenGL backend of the workers (default osmesa)")
 
 
 def _cmd_archive(args) -> int:
-    raise NotImplementedError("archive")
+    from .archive import run_archive
+
+    result = run_archive(args.src, args.out, workers=args.workers, scheduler=args.scheduler,
+                         scene=args.scene, force=args.force, backend=args.backend)
+    failed = [r for r in result.records if r["status"] == "failed"]
+    for rec in failed[:20]:
+        print(f"{PROG}: failed: {rec['error']}", file=sys.stderr)
+    if len(failed) > 20:
+        print(f"{PROG}: ... and {len(failed) - 20} more failed clips (see {result.manifest})", file=sys.stderr)
+    print(result.index)
+    return result.exit_code
 
 
 # --- service ------------------------------------------------------------------
 
 def _add_serve(sub) -> None:
-    p = sub.add_parser("serve", help="run the HTTP service")
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8000)
-    p.add_argument("--workers", type=_positive_int, metavar="N", help="render worker processes")
+    def _port(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a port number, got '{text}'") from None
+        if not 0 <= value <= 65535:
+            raise argparse.ArgumentTypeError(f"must be from 0 to 65535, got {value}")
+        return value
+
+    p = sub.add_parser("serve", help="run the HTTP service (needs the 'service' extra)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
+    p.add_argument("--workers", type=_positive_int, metavar="N", help="render worker processes (default: CPU count)")
+    p.add_argument("--max-upload-mb", type=_positive_float, default=50.0, metavar="MB",
+                   help="largest accepted request body (default 50)")
+    p.add_argument("--max-frames", type=_positive_int, default=100_000, metavar="N",
+                   help="longest accepted clip in frames (default 100000)")
+    p.add_argument("--timeout", type=_positive_float, default=120.0, metavar="S",
+                   help="per-request time limit in seconds; past it 503/504 (default 120)")
+    p.add_argument("--log-level", choices=("critical", "error", "warning", "info", "debug"), default="info")
 
 
 def _cmd_serve(args) -> int:
-    raise NotImplementedError("serve")
+    from .service import ServiceConfig, serve
+
+    config = ServiceConfig(workers=args.workers, max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
+                           max_frames=args.max_frames, timeout_s=args.timeout)
+    return serve(args.host, args.port, config, log_level=args.log_level)
 
 
 # --- entry point --------------------------------------------------------------

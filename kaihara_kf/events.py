@@ -63,6 +63,16 @@ def _transitions(state: np.ndarray):
     return np.flatnonzero(d == 1) + 1, np.flatnonzero(d == -1) + 1
 
 
+def _runs(state: np.ndarray):
+    """``(start, stop)`` of every run of True, including runs touching either end."""
+    starts, ends = _transitions(state)
+    if state.size and state[0]:
+        starts = np.concatenate(([0], starts))
+    if state.size and state[-1]:
+        ends = np.concatenate((ends, [state.size]))
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
 def detect_events(poses: Poses, features: FeatureMatrix) -> list[Event]:
     """All events of a clip, sorted by frame."""
     fps = poses.fps
@@ -86,23 +96,12 @@ def detect_events(poses: Poses, features: FeatureMatrix) -> list[Event]:
 
     root_y = poses.point("root")[:, 1]
     flight = _debounce(~contact_any, min_len)
-    starts, ends = _transitions(flight)
-    if flight[0]:
-        starts = np.concatenate(([0], starts))
-    if flight[-1]:
-        ends = np.concatenate((ends, [flight.size]))
-    for a, b in zip(starts, ends):
+    for a, b in _runs(flight):
         if b - a >= min_len and a > 0 and b < flight.size:
             events.append(Event(int(a + np.argmax(root_y[a:b])), "apex", "body"))
 
     low = root_y < np.median(root_y) - CROUCH_DROP_M
-    low = _debounce(low, min_len)
-    starts, ends = _transitions(low)
-    if low[0]:
-        starts = np.concatenate(([0], starts))
-    if low[-1]:
-        ends = np.concatenate((ends, [low.size]))
-    for a, b in zip(starts, ends):
+    for a, b in _runs(_debounce(low, min_len)):
         events.append(Event(int(a + np.argmin(root_y[a:b])), "crouch", "body"))
 
     for name, what in (("ltoes_front_of_rleg", "lfoot"), ("rtoes_front_of_lleg", "rfoot"),

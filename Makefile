@@ -1,0 +1,18 @@
+# One command each: `make demo` (set up + summarise the built-in sample),
+# `make test` (set up + run the tests). `make bench` prints the benchmark tables.
+.PHONY: setup demo test bench
+setup:
+	@tools/setup.sh
+
+demo: setup
+	.venv/bin/kaihara-kf demo -o demo-out
+
+test: setup
+	.venv/bin/python -m pytest -q
+
+bench: setup
+	.venv/bin/python benchmarks/bench_core.py
+	.venv/bin/python benchmarks/score_events.py
+	.venv/bin/python benchmarks/bench_render.py
+	.venv/bin/python benchmarks/bench_archive.py
+	.venv/bin/python benchmarks/bench_service.py
