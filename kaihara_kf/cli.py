@@ -203,28 +203,26 @@ def _cmd_thumbnail(args) -> int:
 
 
 def _add_demo(sub) -> None:
-    p = sub.add_parser("demo", help="summarise the built-in sample in assets/")
+    p = sub.add_parser("demo", help="the archive runner over the built-in sample in assets/ (ends with index.html)")
     p.add_argument("-o", "--output", default="demo-out", metavar="DIR")
+    p.add_argument("--workers", type=_positive_int, metavar="N", help="local worker processes (default: one per core)")
     p.add_argument("--backend", choices=("osmesa", "egl"))
+    p.add_argument("--force", action="store_true", help="re-render even if DIR is up to date")
     p.add_argument("--assets", metavar="DIR", help=argparse.SUPPRESS)  # tests point it at other samples
 
 
 def _cmd_demo(args) -> int:
+    from .archive import run_archive
     from .errors import UsageError
-    from .pipeline import summarize, write_summary
+    from .io import MOTION_SUFFIXES
 
     assets = Path(args.assets) if args.assets else Path(__file__).resolve().parent.parent / "assets"
-    clips = sorted(p for p in assets.glob("*") if p.suffix.lower() in (".amc", ".bvh"))
-    if not clips:
-        raise UsageError(f"no sample clips (.amc, .bvh) in {assets}: reinstall from a full checkout")
-    out = Path(args.output)
-    for clip in clips:  # a few samples, one renderer for all
-        summary = summarize(clip, backend=args.backend)
-        _warn(summary.analysis.clip)
-        png = out / f"{clip.stem}.png"
-        write_summary(summary, png, png.with_suffix(".json"))
-        print(png)
-    return 0
+    if not assets.is_dir() or not any(p.suffix.lower() in MOTION_SUFFIXES for p in assets.rglob("*")):
+        raise UsageError(f"no sample clips ({', '.join(MOTION_SUFFIXES)}) in {assets}: reinstall from a full checkout")
+    result = run_archive(assets, args.output, workers=args.workers, force=args.force, backend=args.backend)
+    _report_failures(result)
+    print(result.index)
+    return result.exit_code
 
 
 # --- archive ------------------------------------------------------------------
@@ -246,13 +244,17 @@ def _cmd_archive(args) -> int:
 
     result = run_archive(args.src, args.out, workers=args.workers, scheduler=args.scheduler,
                          scene=args.scene, force=args.force, backend=args.backend)
-    failed = [r for r in result.records if r["status"] == "failed"]
-    for rec in failed[:20]:
-        print(f"{PROG}: failed: {rec['error']}", file=sys.stderr)
-    if len(failed) > 20:
-        print(f"{PROG}: ... and {len(failed) - 20} more failed clips (see {result.manifest})", file=sys.stderr)
+    _report_failures(result)
     print(result.index)
     return result.exit_code
+
+
+def _report_failures(result, limit: int = 20) -> None:
+    failed = [r for r in result.records if r["status"] == "failed"]
+    for rec in failed[:limit]:
+        print(f"{PROG}: failed: {rec['error']}", file=sys.stderr)
+    if len(failed) > limit:
+        print(f"{PROG}: ... and {len(failed) - limit} more failed clips (see {result.manifest})", file=sys.stderr)
 
 
 # --- service ------------------------------------------------------------------

@@ -42,7 +42,7 @@ DEFAULT_DELTA_S = 0.15
 DEFAULT_GAMMA_S = 0.10
 STOP_FRACTION = 0.03
 MIN_COUNT = 3
-MIN_PER_SECOND = 0.75
+MIN_PER_SECOND = 1.5
 MAX_COUNT = 24
 
 
@@ -143,7 +143,7 @@ def select_keyframes(values: np.ndarray, *, count: int | None = None, delta: flo
     picks, initial = greedy_keyframes(
         values, smoothed, gamma, count,
         stop_below=STOP_FRACTION * span,
-        min_count=min(n, max_cap, max(MIN_COUNT, int(round(MIN_PER_SECOND * n / fps)))),
+        min_count=min(n, max_cap, max(MIN_COUNT, int(np.ceil(MIN_PER_SECOND * n / fps)))),
         max_count=max_cap,
     )
     keyframes = np.sort(picks)

@@ -187,17 +187,18 @@ def test_demo(tmp_path, cmu_dir, assets_dir):
     samples.mkdir()
     for name in ("02.asf", "02_01.amc"):
         (samples / name).symlink_to(cmu_dir / name)
-    r = _run(["demo", "-o", str(tmp_path / "demo"), "--assets", str(samples)])
+    r = _run(["demo", "-o", str(tmp_path / "demo"), "--assets", str(samples), "--workers", "1"])
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "demo" / "02_01.png").is_file() and (tmp_path / "demo" / "02_01.json").is_file()
-    # The built-in samples, once they are in assets/.
+    index = Path(r.stdout.strip().splitlines()[-1])
+    assert index == tmp_path / "demo" / "index.html" and index.is_file()
+    # The built-in sample: the README's demo command.
     clips = sorted(p.stem for p in assets_dir.glob("*.amc"))
+    assert len(clips) == 3
     r = _run(["demo", "-o", str(tmp_path / "builtin")])
-    if clips:
-        assert r.returncode == 0, r.stderr
-        assert sorted(p.stem for p in (tmp_path / "builtin").glob("*.png")) == clips
-    else:
-        assert r.returncode == 2 and "no sample clips" in r.stderr
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.stem for p in (tmp_path / "builtin").glob("*.png")) == clips
+    assert r.stdout.strip().splitlines()[-1].endswith("index.html")
 
 
 def test_threads_share_one_renderer(walk, renderer):
