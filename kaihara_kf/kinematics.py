@@ -48,7 +48,8 @@ def _local_rotations(sk, values: np.ndarray) -> np.ndarray:
         cols = [sl.start + i for i, c in enumerate(chans) if c[0] == "r"]
         if bvh:  # M = R(c1) R(c2) R(c3): applied last-to-first
             letters, cols = letters[::-1], cols[::-1]
-        order = _full_order(letters)
+        # One-axis points (knees, elbows, toes...) need one sine and cosine, not three.
+        order = letters if len(letters) == 1 else _full_order(letters)
         slots = [order.index(c) for c in letters]
         groups.setdefault(order, []).append((p, cols, slots))
     rotating = {m[0] for members in groups.values() for m in members}
@@ -57,7 +58,7 @@ def _local_rotations(sk, values: np.ndarray) -> np.ndarray:
         local[fixed] = np.eye(3)
     for order, members in groups.items():
         points = [m[0] for m in members]
-        angles = np.zeros((len(members), n_frames, 3))
+        angles = np.zeros((len(members), n_frames, len(order)))
         for g, (_, cols, slots) in enumerate(members):
             angles[g][:, slots] = values[:, cols]
         angles *= sk.angle_to_radians

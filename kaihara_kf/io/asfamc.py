@@ -483,8 +483,7 @@ def _amc_fast(raw: bytes, bone_cols: dict, n_channels: int):
     numeric = b.copy()
     for k in range(width):
         numeric[name_lines[length > k] + k] = 32
-    numeric[b == 13] = 32
-    numeric[newline] = 32
+    numeric[~solid] = 32
     numeric[starts[marker_lines[1:]] - 1] = 10
     row = 1 + sum(widths)
     try:
