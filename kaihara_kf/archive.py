@@ -24,7 +24,7 @@ How it stays cheap and safe:
   makes that clip ``failed`` (Dask's ``KilledWorker``) instead of a hang.
 * ``OUT/.archive.lock`` (flock) keeps two runs from writing one OUT at once.
 * Local workers are single-threaded processes, one per core, llvmpipe's threads
-  shared out between them; each keeps its renderer for :data:`RENDERER_CLIPS` clips.
+  shared out between them; each keeps one renderer (one GL context) for all its clips.
 
 Dask, Pillow and the renderer are imported only inside the functions that need
 them; importing this module costs nothing beyond the standard library.
@@ -189,24 +189,6 @@ class _Task:
     version: str
 
 
-#: A worker makes a fresh renderer after this many clips. Measured: pyrender's OSMesa
-#: path gets slower with every tile drawn in one GL context (a 32-tile sheet 0.6 s →
-#: 2.2 s after ~800 tiles) and a new context costs ~3 ms, so recycling it is cheap.
-#: Raise it when that is fixed in kaihara_kf.rendering.
-RENDERER_CLIPS = 4
-_clips_on_renderer = 0
-
-
-def _recycle_renderer(backend: str | None) -> None:
-    global _clips_on_renderer
-    _clips_on_renderer += 1
-    if _clips_on_renderer >= RENDERER_CLIPS and backend != "fake":
-        from .rendering import release_renderers
-
-        release_renderers()
-        _clips_on_renderer = 0
-
-
 def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
@@ -236,7 +218,6 @@ def render_task(task: _Task, motion: bytes, skeleton: bytes | None, scene=None,
     try:
         if summarize is None:
             from .pipeline import summarize
-        _recycle_renderer(task.backend)
         with tempfile.TemporaryDirectory(prefix="kaihara-kf-") as tmp:
             mpath = Path(tmp) / task.motion_name
             mpath.write_bytes(motion)

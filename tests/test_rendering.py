@@ -214,3 +214,38 @@ def test_threads_share_one_renderer(walk, renderer):
     for t in threads:
         t.join()
     assert out == [ref] * 3
+
+
+_GL_BOOKKEEPING = """
+import sys
+from kaihara_kf.pipeline import analyse_file, render_analysis
+from kaihara_kf.rendering import get_renderer, release_renderers
+
+r = get_renderer(sys.argv[1])
+from OpenGL import contextdata  # after get_renderer has chosen the platform
+walk = analyse_file(sys.argv[2])
+def counts():
+    pyr = r._renderer
+    return (len(contextdata.storedPointers), sum(len(v) for v in contextdata.storedPointers.values()),
+            len(contextdata.storedWeakPointers), len(pyr._program_cache._program_cache), len(pyr._meshes),
+            len(pyr._mesh_textures), len(pyr._shadow_textures))
+render_analysis(walk, scene="thumbnail", renderer=r)
+first = counts()
+for _ in range(3):
+    render_analysis(walk, scene="thumbnail", renderer=r)
+    if counts() != first:
+        sys.exit(f"{r.calls} tiles in: {counts()} != {first}")
+release_renderers()
+if contextdata.storedPointers or contextdata.storedWeakPointers:
+    sys.exit("a closed context left PyOpenGL references behind")
+"""
+
+
+@pytest.mark.parametrize("backend", ["osmesa", "egl"])
+def test_gl_bookkeeping_does_not_grow_per_tile(cmu_dir, backend):
+    # PyOpenGL's per-context references (36 per tile, all keyed by one context) and
+    # pyrender's caches once grew with every tile drawn: slower and bigger per sheet.
+    # Counts, not timings; a fresh process so earlier tests' contexts do not count.
+    r = _run([], code=f"import sys; sys.argv[1:] = [{backend!r}, {str(cmu_dir / '02_01.amc')!r}]\n"
+                        + _GL_BOOKKEEPING)
+    assert r.returncode == 0, r.stderr

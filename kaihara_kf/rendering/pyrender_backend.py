@@ -90,34 +90,54 @@ def _import_pyrender(platform: str):
     return pyrender
 
 
-def _stable_program_cache(cache):
-    """Wrap pyrender's shader cache so it hits.
+_context_keys: dict = {}  # context address -> the one pointer object PyOpenGL keys it by
 
-    pyrender keys compiled programs by ``OpenGL.contextdata.getContext()``, which
-    under OSMesa is a fresh ctypes pointer object on every call (equal hash,
-    identity equality): every draw call recompiled its shaders (~12 ms each) and
-    the cache grew without bound. This process has one context, so the key drops it.
+
+def _stable_context_keys() -> None:
+    """Make PyOpenGL key its per-context data by context address (once per process).
+
+    PyOpenGL keeps a reference to every array handed to a pointer call (pyrender's
+    ``glVertexAttribPointer``: six per primitive, 36 per tile here) in the module-global
+    ``OpenGL.contextdata.storedPointers``, keyed by ``contextdata.getContext()``. Under
+    OSMesa and EGL that is a fresh ctypes pointer object on every call, hashed by the
+    context address but compared by identity, so every call added a new top-level
+    entry to one ever-longer hash chain: memory grew ~0.7 MB per sheet, each lookup
+    walked all earlier entries (a sheet went from 0.6 s to 2.2 s after ~800 tiles), and
+    a new context only started a new chain, leaving the old one's memory behind.
+    pyrender's shader cache uses the same key, so it missed and recompiled every draw.
+    Interning the pointer per address makes one context one key again.
     """
-    from pyrender.shader_program import ShaderProgramCache
+    import ctypes
 
-    class StableProgramCache(ShaderProgramCache):
-        def __init__(self, shader_dir):
-            super().__init__(shader_dir)
-            self._stable = {}
+    from OpenGL import contextdata
 
-        def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
-            key = (vertex_shader, fragment_shader, geometry_shader, tuple(sorted((defines or {}).items())))
-            program = self._stable.get(key)
-            if program is None:
-                program = super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
-                self._stable[key] = program
-            return program
+    if getattr(contextdata.getContext, "_kaihara_stable", False):
+        return
+    original = contextdata.getContext
 
-        def clear(self):
-            super().clear()
-            self._stable = {}
+    def getContext(context=None):
+        context = original(context)
+        try:
+            address = ctypes.cast(context, ctypes.c_void_p).value
+        except (TypeError, ctypes.ArgumentError):  # not a pointer: already a stable key
+            return context
+        return _context_keys.setdefault(address, context)
 
-    return StableProgramCache(cache.shader_dir)
+    getContext._kaihara_stable = True
+    contextdata.getContext = getContext
+
+
+def _forget_current_context() -> None:
+    """Drop PyOpenGL's stored references for the current context, which is about to go."""
+    import ctypes
+
+    from OpenGL import contextdata
+
+    key = contextdata.getContext()
+    for storage in contextdata.STORAGES:
+        storage.pop(key, None)
+    # A later context may get the same address; it must not inherit this one's key.
+    _context_keys.pop(ctypes.cast(key, ctypes.c_void_p).value, None)
 
 
 def _srgb_to_linear(rgb) -> list:
@@ -169,8 +189,8 @@ class PyrenderRenderer:
             plat.init_context()
             plat.make_current()
             self._platform = plat
+            _stable_context_keys()
             self._renderer = self._pr.Renderer(64, 64)
-            self._renderer._program_cache = _stable_program_cache(self._renderer._program_cache)
         except Exception as exc:
             raise RenderBackendError(
                 f"cannot create an offscreen OpenGL context with {platform} ({type(exc).__name__}): "
@@ -247,6 +267,7 @@ class PyrenderRenderer:
             try:
                 self._platform.make_current()
                 renderer.delete()
+                _forget_current_context()
             finally:
                 self._platform.delete_context()
                 self._platform = None
