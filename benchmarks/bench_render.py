@@ -13,8 +13,8 @@ Prints, for the default sheet of CMU 02_01 (walk):
   context;
 - the ratio sheet / bare (target: the whole sheet within 1.5x, interpreter
   start excluded);
-- pyrender's stock ``OffscreenRenderer`` on the same tiles, for reference (it
-  recompiles shaders on every draw under OSMesa: see pyrender_backend);
+- pyrender's stock ``OffscreenRenderer`` on the same tiles, for reference (one
+  fixed viewport, no multisampling and no alpha: cheaper pixels, worse edges);
 - ``kaihara-kf thumbnail`` wall time for 02_01 including interpreter start
   (target < 2 s on the 2-core dev machine), with ``python -c pass`` as baseline.
 
@@ -163,7 +163,7 @@ def main(argv=None) -> int:
     print(f"  sheet from analysis                   {med['sheet'] * 1000:8.1f} ms")
     print(f"  whole sheet (file -> PNG bytes)       {whole * 1000:8.1f} ms")
     print(f"  bare pyrender, same tiles             {b * 1000:8.1f} ms   (same scenes prebuilt, render() only)")
-    print(f"  stock OffscreenRenderer, same tiles   {t_stock * 1000:8.1f} ms   (recompiles shaders per draw on OSMesa, no alpha)")
+    print(f"  stock OffscreenRenderer, same tiles   {t_stock * 1000:8.1f} ms   (no antialiasing, no alpha: reference only)")
     print(f"  ratio whole sheet / bare              {whole / b:8.2f} x   (target <= 1.5)")
     print(f"  ratio sheet from analysis / bare      {med['sheet'] / b:8.2f} x")
     print(f"  thumbnail CLI wall (incl. start-up)   {_median(walls):8.2f} s    min {min(walls):.2f} s"

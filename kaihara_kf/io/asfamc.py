@@ -414,7 +414,6 @@ def _lazy_lines(text: str):
 
 _NAME_START = np.zeros(256, dtype=bool)
 _NAME_START[[*range(65, 91), *range(97, 123), 95]] = True
-_NAME_WINDOW = 32
 
 
 def _amc_fast(raw: bytes, bone_cols: dict, n_channels: int):
@@ -445,23 +444,30 @@ def _amc_fast(raw: bytes, bone_cols: dict, n_channels: int):
         return None
     if not np.array_equal(marker_lines, np.arange(n_frames) * (per_frame + 1)):
         return None
-    # The first bytes of every bone line, one column at a time: the name and the blank after it.
+    # Token boundaries, once: they give every line's token count and its first token (the name).
+    solid = b > 32  # blank = space, tab, CR, LF (and other control bytes, as str.split does)
+    edges = np.flatnonzero(solid[1:] != solid[:-1]) + 1
+    # The body starts with a token (checked above), so changes alternate end, start, end...
+    token_start = np.concatenate(([0], edges[1::2]))
+    token_end = edges[0::2]
+    if token_end.size < token_start.size:
+        token_end = np.concatenate((token_end, [b.size]))
+    first_token = np.searchsorted(token_start, np.concatenate((starts, [b.size])))
+    counts = np.diff(first_token)
     name_lines = starts[is_name]
-    first = b[np.minimum(starts[1:per_frame + 1, None] + np.arange(_NAME_WINDOW), b.size - 1)]
-    width = int((first <= 32).argmax(axis=1).max()) + 1  # longest name in frame 1, plus its blank
-    last = b.size - 1
-    chunk = np.empty((name_lines.size, width), dtype=np.uint8)
-    for k in range(width):  # a dozen columns, each vectorised over all lines
-        chunk[:, k] = b[np.minimum(name_lines + k, last)]
-    blank = chunk <= 32
-    length = blank.argmax(axis=1)
-    if not blank.any(axis=1).all():
-        return None  # a name longer than the first frame's: not regular
-    in_name = np.arange(width) < length[:, None]
-    names = np.where(in_name, chunk, 0).reshape(n_frames, per_frame, width)
-    if not (names == names[0]).all():
+    length = token_end[first_token[:-1][is_name]] - name_lines
+    ref_length = length[:per_frame]
+    if not np.array_equal(length.reshape(n_frames, per_frame), np.broadcast_to(ref_length, (n_frames, per_frame))):
         return None
-    pattern = [bytes(row[row > 0]).decode("utf-8", "replace") for row in names[0]]
+    width = int(ref_length.max())
+    ref = np.zeros((per_frame, width), dtype=np.uint8)
+    for k in range(width):  # a dozen columns, each vectorised over all lines
+        column = b[np.minimum(name_lines + k, b.size - 1)].reshape(n_frames, per_frame)
+        inside = k < ref_length
+        ref[:, k] = np.where(inside, column[0], 0)
+        if not (column[:, inside] == column[0, inside]).all():
+            return None
+    pattern = [bytes(row[:n]).decode("utf-8", "replace") for row, n in zip(ref, ref_length)]
     if len(set(pattern)) != per_frame or any(name not in bone_cols for name in pattern):
         return None
     widths = [len(bone_cols[name]) for name in pattern]
@@ -471,19 +477,14 @@ def _amc_fast(raw: bytes, bone_cols: dict, n_channels: int):
     if covered.size != n_channels:
         return None  # some bone with dof never appears: the careful path warns and holds it
     # Token count of every line must be exactly 1 (frame number) or 1 + dof (bone line).
-    solid = b > 32  # blank = space, tab, CR, LF (and other control bytes, as str.split does)
-    token_start = np.flatnonzero(solid[1:] & ~solid[:-1]) + 1
-    if solid[0]:
-        token_start = np.concatenate(([0], token_start))
-    counts = np.diff(np.searchsorted(token_start, np.concatenate((starts, [b.size]))))
     expected = np.tile(np.array([1] + [1 + w for w in widths]), n_frames)
     if not np.array_equal(counts, expected):
         return None
     # Blank the names and join each frame's lines into one row, then parse in C.
-    numeric = b.copy()
+    numeric = np.where(solid, b, np.uint8(32))
+    shortest = int(ref_length.min())
     for k in range(width):
-        numeric[name_lines[length > k] + k] = 32
-    numeric[~solid] = 32
+        numeric[name_lines + k if k < shortest else name_lines[length > k] + k] = 32
     numeric[starts[marker_lines[1:]] - 1] = 10
     row = 1 + sum(widths)
     try:
