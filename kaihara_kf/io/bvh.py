@@ -545,7 +545,7 @@ def read(path, skeleton_path=None, options: ReadOptions | None = None) -> Clip:
         up_text = f"{up}-up" if how == "detected" else f"{up}-up (unclear from the pose)"
         guessed.append("--up")
     if guessed:
-        warnings.append(f"{name}: {result.description} joint names; {unit_text} (height {height_m:.2f} m "
+        warnings.append(f"{name}: joint names read as {result.description}; {unit_text} (height {height_m:.2f} m "
                         f"if so), {up_text}; {'/'.join(guessed)} override{'s' if len(guessed) == 1 else ''}")
     if not (_PLAUSIBLE_HEIGHT_M[0] <= height_m <= _PLAUSIBLE_HEIGHT_M[1]):
         warnings.append(f"{name}: skeleton would be {height_m:.2f} m tall in {_UNIT_WORDS.get(unit_label, unit_label)}"
