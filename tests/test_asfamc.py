@@ -244,3 +244,21 @@ def test_unknown_bone_names_the_skeleton(cmu_dir, tmp_path):
     asf, amc, *_ = _malformed_cases(cmu_dir)["unknown_bone"]
     with pytest.raises(AmcError, match=r"not in 02\.asf"):
         read_amc(_write(tmp_path, asf, amc), read_asf(tmp_path / "02.asf"))
+
+
+def test_bulk_and_line_by_line_parsers_agree(cmu_dir):
+    """The fast path must be taken on real files, and give what the careful path gives."""
+    from kaihara_kf.io import asfamc
+
+    for clip_id, subject in (("02_01", "02"), ("16_15", "16"), ("60_01", "60")):
+        sk = read_asf(cmu_dir / f"{subject}.asf")
+        path = cmu_dir / f"{clip_id}.amc"
+        data = path.read_bytes()
+        text = data.decode()
+        offset, header_lines, _ = asfamc._amc_header(path, text, sk)
+        cols = {n: np.arange(s.start, s.stop) for n, s in zip(sk.names, sk.channel_slices())}
+        fast = asfamc._amc_fast(data[offset:], cols, sk.n_channels)
+        assert fast is not None, clip_id
+        slow, warnings = asfamc._amc_slow(path, text[offset:], header_lines, cols, sk)
+        np.testing.assert_array_equal(fast, slow)
+        assert warnings == ()

@@ -444,29 +444,29 @@ def _amc_fast(raw: bytes, bone_cols: dict, n_channels: int):
         return None
     if not np.array_equal(marker_lines, np.arange(n_frames) * (per_frame + 1)):
         return None
-    # Token boundaries, once: they give every line's token count and its first token (the name).
+    # Token count of every line: token starts summed over each line's bytes.
     solid = b > 32  # blank = space, tab, CR, LF (and other control bytes, as str.split does)
-    edges = np.flatnonzero(solid[1:] != solid[:-1]) + 1
-    # The body starts with a token (checked above), so changes alternate end, start, end...
-    token_start = np.concatenate(([0], edges[1::2]))
-    token_end = edges[0::2]
-    if token_end.size < token_start.size:
-        token_end = np.concatenate((token_end, [b.size]))
-    first_token = np.searchsorted(token_start, np.concatenate((starts, [b.size])))
-    counts = np.diff(first_token)
+    token_start = solid.copy()
+    token_start[1:] &= ~solid[:-1]
+    counts = np.add.reduceat(token_start.view(np.uint8), starts, dtype=np.int32)
+    # Bone names: the first token of each bone line, read a byte column at a time.
     name_lines = starts[is_name]
-    length = token_end[first_token[:-1][is_name]] - name_lines
-    ref_length = length[:per_frame]
-    if not np.array_equal(length.reshape(n_frames, per_frame), np.broadcast_to(ref_length, (n_frames, per_frame))):
-        return None
+    ref_length = np.array([len(raw[st:st + 64].split(None, 1)[0]) for st in name_lines[:per_frame].tolist()])
     width = int(ref_length.max())
     ref = np.zeros((per_frame, width), dtype=np.uint8)
-    for k in range(width):  # a dozen columns, each vectorised over all lines
-        column = b[np.minimum(name_lines + k, b.size - 1)].reshape(n_frames, per_frame)
-        inside = k < ref_length
-        ref[:, k] = np.where(inside, column[0], 0)
-        if not (column[:, inside] == column[0, inside]).all():
-            return None
+    length = np.zeros(name_lines.size, dtype=np.int64)
+    inside = np.ones(name_lines.size, dtype=bool)
+    for k in range(width + 1):  # a dozen columns, each vectorised over all lines
+        column = b[np.minimum(name_lines + k, b.size - 1)]
+        inside &= column > 32
+        length += inside
+        if k < width:
+            table_k = column.reshape(n_frames, per_frame)
+            ref[:, k] = np.where(k < ref_length, table_k[0], 0)
+            if not (table_k[:, k < ref_length] == table_k[0, k < ref_length]).all():
+                return None
+    if not np.array_equal(length.reshape(n_frames, per_frame), np.broadcast_to(ref_length, (n_frames, per_frame))):
+        return None
     pattern = [bytes(row[:n]).decode("utf-8", "replace") for row, n in zip(ref, ref_length)]
     if len(set(pattern)) != per_frame or any(name not in bone_cols for name in pattern):
         return None
@@ -481,7 +481,7 @@ def _amc_fast(raw: bytes, bone_cols: dict, n_channels: int):
     if not np.array_equal(counts, expected):
         return None
     # Blank the names and join each frame's lines into one row, then parse in C.
-    numeric = np.where(solid, b, np.uint8(32))
+    numeric = np.maximum(b, np.uint8(32))  # every blank byte becomes a space
     shortest = int(ref_length.min())
     for k in range(width):
         numeric[name_lines + k if k < shortest else name_lines[length > k] + k] = 32
