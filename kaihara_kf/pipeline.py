@@ -10,7 +10,10 @@ from dataclasses import dataclass
 
 from .model import Clip, FeatureMatrix, Poses, Selection
 
-__all__ = ["Analysis", "load_clip", "analyse", "analyse_file", "keyframes_report"]
+__all__ = [
+    "Analysis", "load_clip", "analyse", "analyse_file", "keyframes_report",
+    "Summary", "sheet_input", "render_analysis", "summarize", "write_summary",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,9 +78,7 @@ def keyframes_report(analysis: Analysis) -> dict:
     }
 
 
-# --- rendering composition (render_analysis, summarize) follows below ----------
-
-__all__ += ["Summary", "sheet_input", "render_analysis", "summarize", "write_summary"]
+# --- rendering composition -------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
