@@ -6,6 +6,7 @@ HTTP service are imported only when used.
     >>> import kaihara_kf as kk
     >>> a = kk.analyse_file("02_01.amc")          # finds 02.asf beside it
     >>> a.selection.keyframes                     # sorted 0-based frame indices
+    >>> kk.write_summary(kk.summarize("02_01.amc"), "sheet.png", "sheet.json")
 """
 
 from __future__ import annotations
@@ -24,7 +25,17 @@ from .errors import (  # noqa: E402
     UsageError,
 )
 from .model import LANDMARKS, Clip, FeatureMatrix, Poses, Selection, Skeleton  # noqa: E402
-from .pipeline import Analysis, analyse, analyse_file, keyframes_report, load_clip  # noqa: E402
+from .pipeline import (  # noqa: E402
+    Analysis,
+    Summary,
+    analyse,
+    analyse_file,
+    keyframes_report,
+    load_clip,
+    render_analysis,
+    summarize,
+    write_summary,
+)
 
 __all__ = [
     "__version__",
@@ -39,6 +50,10 @@ __all__ = [
     "analyse",
     "analyse_file",
     "keyframes_report",
+    "Summary",
+    "render_analysis",
+    "summarize",
+    "write_summary",
     "KaiharaError",
     "UsageError",
     "InputError",
