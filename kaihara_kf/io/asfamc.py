@@ -23,6 +23,7 @@ import numpy as np
 from ..errors import AmcError, AsfError, UsageError
 from ..model import Clip, Skeleton
 from ..rotations import euler_to_matrix, normalise_order
+from ._text import decode_text, read_bytes
 
 __all__ = ["read", "read_asf", "read_amc", "find_skeleton", "DEFAULT_FPS"]
 
@@ -34,31 +35,6 @@ _INCH_M = 0.0254
 
 
 # --- text helpers ---------------------------------------------------------------
-
-def _decode(path: Path, data: bytes, error) -> str:
-    """Bytes → text, with file:line errors for binary junk and non-UTF-8."""
-    if not data.strip():
-        raise error(path, None, "file is empty")
-    nul = data.find(b"\x00")
-    if nul >= 0:
-        raise error(path, data.count(b"\n", 0, nul) + 1, "binary data (NUL byte): not a text file")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = data.count(b"\n", 0, exc.start) + 1
-        raise error(path, line, f"not UTF-8 text (byte 0x{data[exc.start]:02x})") from None
-
-
-def _read_bytes(path: Path, error) -> bytes:
-    try:
-        return path.read_bytes()
-    except FileNotFoundError:
-        raise UsageError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise UsageError(f"{path}: is a directory, expected a file") from None
-    except OSError as exc:
-        raise error(path, None, f"cannot read: {exc.strerror}") from None
-
 
 def _float(token: str, path, line, what: str, error) -> float:
     try:
@@ -97,7 +73,7 @@ def _asf_lines(text: str):
 def read_asf(path) -> Skeleton:
     """Read an Acclaim skeleton into a :class:`Skeleton` (convention ``'asf'``)."""
     path = Path(path)
-    text = _decode(path, _read_bytes(path, AsfError), AsfError)
+    text = decode_text(path, read_bytes(path, AsfError), AsfError, "ASF")
     length_unit, angle_scale = 1.0, np.pi / 180.0
     root_order, root_axis = ("tx", "ty", "tz", "rx", "ry", "rz"), "XYZ"
     root_position, root_orientation = np.zeros(3), np.zeros(3)
@@ -351,8 +327,8 @@ def _build_skeleton(path, bones, children, length_unit, angle_scale,
 def read_amc(path, skeleton: Skeleton, *, fps: float | None = None) -> Clip:
     """Read an Acclaim motion for ``skeleton`` into a :class:`Clip`."""
     path = Path(path)
-    data = _read_bytes(path, AmcError)
-    text = _decode(path, data, AmcError)
+    data = read_bytes(path, AmcError)
+    text = decode_text(path, data, AmcError, "AMC")
     body_start, header_lines, angle_scale = _amc_header(path, text, skeleton)
     body = text[body_start:]
 

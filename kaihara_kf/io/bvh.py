@@ -28,6 +28,7 @@ import numpy as np
 from ..errors import BvhError, UsageError
 from ..model import Clip, Skeleton
 from . import ReadOptions
+from ._text import decode_text, read_bytes
 from .mapping import MappingResult, landmarks_for_bvh, load_mapping
 
 __all__ = ["read", "parse", "ParsedBvh", "UNITS", "parse_unit", "guess_unit", "rest_positions"]
@@ -86,18 +87,9 @@ class ParsedBvh:
 # --- decoding -----------------------------------------------------------------
 
 def _decode(raw: bytes, path) -> list[str]:
-    if not raw.strip():
-        raise BvhError(path, None, "empty file; expected a BVH file starting with HIERARCHY")
     if raw.startswith(b"\xef\xbb\xbf"):
         raw = raw[3:]
-    nul = raw.find(b"\x00")
-    if nul >= 0:
-        raise BvhError(path, raw[:nul].count(b"\n") + 1, "binary data (NUL byte); not a text BVH file")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise BvhError(path, line, "not UTF-8 text (binary or corrupted data); not a BVH file") from None
+    text = decode_text(path, raw, BvhError, "BVH")
     bad = re.search(r"[\x01-\x08\x0e-\x1f\x7f]", text)
     if bad:
         raise BvhError(path, text.count("\n", 0, bad.start()) + 1,
@@ -503,10 +495,7 @@ def read(path, skeleton_path=None, options: ReadOptions | None = None) -> Clip:
     path = Path(path)
     if skeleton_path is not None:
         raise UsageError(f"--skeleton is for .amc files; {path.name} carries its own skeleton")
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    raw = read_bytes(path, BvhError)
     parsed, notes = parse(raw, path)
     warnings = list(notes)
     name = path.name
