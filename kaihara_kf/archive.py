@@ -124,14 +124,12 @@ def _companion(motion: Path) -> tuple[Path | None, str | None]:
     """The skeleton file a motion needs, resolved by the reader's own rule."""
     if motion.suffix.lower() != ".amc":
         return None, None
-    from .io.asfamc import find_skeleton
+    from .io.asfamc import find_skeleton, skeleton_candidates
 
     try:
         return find_skeleton(motion).resolve(), None
     except KaiharaError:
-        stem = motion.stem
-        names = [f"{stem.rsplit('_', 1)[0]}.asf"] if "_" in stem else []
-        names.append(f"{stem}.asf")
+        names = [p.name for p in reversed(skeleton_candidates(motion))]
         return None, (f"{motion.name}: no skeleton: put {' or '.join(names)} "
                       f"in the same folder as the motion")
 

@@ -25,7 +25,7 @@ from ..model import Clip, Skeleton
 from ..rotations import euler_to_matrix, normalise_order
 from ._text import decode_text, read_bytes
 
-__all__ = ["read", "read_asf", "read_amc", "find_skeleton", "DEFAULT_FPS"]
+__all__ = ["read", "read_asf", "read_amc", "find_skeleton", "skeleton_candidates", "DEFAULT_FPS"]
 
 #: CMU captures at 120 Hz; AMC files carry no rate.
 DEFAULT_FPS = 120.0
@@ -551,12 +551,19 @@ def _amc_slow(path, body: str, line_offset: int, bone_cols: dict, skeleton: Skel
 
 # --- dispatch entry ----------------------------------------------------------------
 
-def find_skeleton(motion: Path) -> Path:
-    """The ASF for ``SS_TT.amc``: ``SS_TT.asf`` or CMU's ``SS.asf`` beside it."""
+def skeleton_candidates(motion: Path) -> list[Path]:
+    """Where the ASF for ``SS_TT.amc`` may be: ``SS_TT.asf``, then CMU's ``SS.asf``, beside it."""
     motion = Path(motion)
     candidates = [motion.with_suffix(".asf")]
     if "_" in motion.stem:
         candidates.append(motion.with_name(motion.stem.rsplit("_", 1)[0] + ".asf"))
+    return candidates
+
+
+def find_skeleton(motion: Path) -> Path:
+    """The first of :func:`skeleton_candidates` that exists."""
+    motion = Path(motion)
+    candidates = skeleton_candidates(motion)
     for candidate in candidates:
         if candidate.is_file():
             return candidate
