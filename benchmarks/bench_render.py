@@ -7,7 +7,7 @@ For each clip (default CMU 02_01, a walk, and 135_06, 48 tiles), in one process:
 - **reference** (fixed on purpose, independent of the product's geometry): pyrender
   drawing the same tiles one by one, as the product did before issue #13 — today's
   tessellation (10-sided limb cylinders, 8 × 12 UV spheres for joints and head, copied
-  here so later changes to :mod:`kaihara_kf.meshing` cannot move it), one scene per tile
+  here so later changes to :mod:`kaihara_kf.render.figures` cannot move it), one scene per tile
   with one instanced primitive per colour and mesh, the same materials, lights, camera
   and 4× multisampled framebuffer, pyrender's own colour *and depth* read-back. Its
   figures' poses come from the product's plan (poses, not geometry). Scene building
@@ -80,7 +80,7 @@ class Reference:
     """pyrender on its own OSMesa context, drawing tiles one by one the pre-#13 way."""
 
     def __init__(self):
-        from kaihara_kf.rendering.pyrender_backend import PyrenderRenderer
+        from kaihara_kf.render.backend.pyrender_backend import PyrenderRenderer
 
         self.ctx = PyrenderRenderer("osmesa")
         self.pr = self.ctx._pr
@@ -101,8 +101,8 @@ class Reference:
         return mat
 
     def scene(self, fig, cam, tile, lights):
-        from kaihara_kf.meshing import CENTRE, LEFT, RIGHT
-        from kaihara_kf.rendering.pyrender_backend import _look_pose
+        from kaihara_kf.render.figures import CENTRE, LEFT, RIGHT
+        from kaihara_kf.render.backend.pyrender_backend import _look_pose
 
         pr = self.pr
         sc = pr.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[lights.ambient] * 3)
@@ -146,7 +146,7 @@ class Reference:
 def reference_plan(analysis, scene):
     """The tiles of the default sheet (keyframes + evenly spaced), planned by the product."""
     from kaihara_kf.pipeline import sheet_input
-    from kaihara_kf.sheet import plan_sheet
+    from kaihara_kf.render.sheet import plan_sheet
 
     return plan_sheet(sheet_input(analysis), scene, "grid")
 
@@ -157,7 +157,7 @@ def png_table(rgb):
     """``[(label, seconds, bytes)]``: Pillow's encoder against ``sheet.encode_png`` by zlib level."""
     from PIL import Image
 
-    from kaihara_kf.sheet import encode_png
+    from kaihara_kf.render.sheet import encode_png
 
     img = Image.fromarray(rgb)
     rows = []
@@ -192,9 +192,9 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     from kaihara_kf.pipeline import analyze_file, render_analysis, sheet_input
-    from kaihara_kf.rendering import get_renderer
-    from kaihara_kf.scenes import load_scene
-    from kaihara_kf.sheet import render_sheet
+    from kaihara_kf.render.backend import get_renderer
+    from kaihara_kf.render.scenes import load_scene
+    from kaihara_kf.render.sheet import render_sheet
 
     t_import = time.perf_counter() - t0
     t = time.perf_counter()
@@ -261,7 +261,7 @@ def main(argv=None) -> int:
     if args.images:
         out = Path(args.images)
         out.mkdir(parents=True, exist_ok=True)
-        from kaihara_kf.fsutil import atomic_write_bytes
+        from kaihara_kf.io.fsutil import atomic_write_bytes
 
         jobs = [("02_01", "default", None), ("13_39", "default", None), ("05_06", "default", None),
                 ("02_01", "default", "overlay"), ("13_39", "default", "overlay"), ("02_01", "thumbnail", None),

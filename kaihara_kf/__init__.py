@@ -41,7 +41,7 @@ from .errors import (  # noqa: E402
     SceneError,
     UsageError,
 )
-from .export import features_csv, positions_csv, write_features, write_positions  # noqa: E402
+from .io.export import features_csv, positions_csv, write_features, write_positions  # noqa: E402
 from .features import compute_features  # noqa: E402
 from .kinematics import forward_kinematics  # noqa: E402
 from .model import LANDMARKS, Clip, FeatureMatrix, Poses, Selection, Skeleton  # noqa: E402
@@ -58,9 +58,9 @@ from .pipeline import (  # noqa: E402
     summarize,
     write_summary,
 )
-from .rendering import FakeRenderer, Renderer, get_renderer  # noqa: E402
+from .render.backend import FakeRenderer, Renderer, get_renderer  # noqa: E402
 from .resources import SAMPLE_CLIPS, assets_dir, sample_path, sample_paths, scenes_dir  # noqa: E402
-from .scenes import Scene, load_scene, scene_names  # noqa: E402
+from .render.scenes import Scene, load_scene, scene_names  # noqa: E402
 from .selection import METHODS, select_keyframes  # noqa: E402
 
 #: British spellings kept for this release; prefer ``analyze``/``analyze_file``.

@@ -162,7 +162,7 @@ def _add_positions(sub) -> None:
 
 
 def _cmd_positions(args) -> int:
-    from .export import write_positions
+    from .io.export import write_positions
     from .pipeline import run_kinematics
 
     clip = _load(args)
@@ -178,7 +178,7 @@ def _add_features(sub) -> None:
 
 
 def _cmd_features(args) -> int:
-    from .export import write_features
+    from .io.export import write_features
     from .pipeline import run_features, run_kinematics
 
     clip = _load(args)
@@ -227,7 +227,7 @@ def _add_thumbnail(sub) -> None:
 
 
 def _cmd_thumbnail(args) -> int:
-    from .thumbnails import run_thumbnails
+    from .render.thumbnails import run_thumbnails
 
     result = run_thumbnails(args.inputs, args.output, markdown=args.markdown, image_url=args.image_url,
                             **option_values(args, ("read", "select"), names=("view", "backend")),

@@ -23,8 +23,8 @@ import numpy as np
 from .model import Clip, FeatureMatrix, Poses, Selection
 
 if TYPE_CHECKING:
-    from .rendering import Renderer
-    from .scenes import Scene
+    from .render.backend import Renderer
+    from .render.scenes import Scene
 
 PathLike = Union[str, "os.PathLike[str]"]
 SceneLike = Union[str, "os.PathLike[str]", "Scene", None]
@@ -279,8 +279,8 @@ class Summary:
 
 
 def sheet_input(analysis: Analysis):
-    """The :class:`kaihara_kf.sheet.SheetInput` of an analysis."""
-    from .sheet import SheetInput
+    """The :class:`kaihara_kf.render.sheet.SheetInput` of an analysis."""
+    from .render.sheet import SheetInput
 
     poses, sel, clip = analysis.poses, analysis.selection, analysis.clip
     return SheetInput(
@@ -296,14 +296,14 @@ def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout:
                     backend: str | None = None) -> Summary:
     """Camera, meshing, rendering and sheet for an analysis.
 
-    ``scene``: a preset name, a path to a TOML file or a :class:`kaihara_kf.scenes.Scene`;
+    ``scene``: a preset name, a path to a TOML file or a :class:`kaihara_kf.render.scenes.Scene`;
     ``layout``: grid | strip | overlay (default: the scene's); ``view``: auto | front |
-    side | top | "AZ,EL"; ``renderer``: a :class:`kaihara_kf.rendering.Renderer`,
+    side | top | "AZ,EL"; ``renderer``: a :class:`kaihara_kf.render.backend.Renderer`,
     or ``backend``: osmesa | egl | fake (default: the process-wide OSMesa one).
     """
-    from .rendering import get_renderer
-    from .scenes import resolve_scene
-    from .sheet import render_sheet
+    from .render.backend import get_renderer
+    from .render.scenes import resolve_scene
+    from .render.sheet import render_sheet
 
     sc = resolve_scene(scene)
     if renderer is None:
@@ -327,15 +327,15 @@ def summarize(motion: PathLike, skeleton: PathLike | None = None, *, fps: float 
               method: str | None = None, scene: SceneLike = "default", layout: str | None = None,
               view: ViewLike = "auto", renderer: Renderer | None = None, backend: str | None = None) -> Summary:
     """Read, analyse and render one clip: the one call the CLI, archive and service make."""
-    from .camera import parse_view
-    from .scenes import resolve_scene
+    from .render.camera import parse_view
+    from .render.scenes import resolve_scene
 
     # Check the cheap options before the expensive work.
     sc = resolve_scene(scene)
     if isinstance(view, str):
         parse_view(view)
     if renderer is None:
-        from .rendering import get_renderer
+        from .render.backend import get_renderer
 
         renderer = get_renderer(backend)
     analysis = analyze_file(motion, skeleton, fps=fps, unit=unit, up=up, mapping=mapping,
@@ -347,7 +347,7 @@ def write_summary(summary: Summary, png_path: PathLike, json_path: PathLike | No
     """Write the PNG (and the sidecar as JSON when ``json_path`` is given), atomically."""
     import json
 
-    from .fsutil import atomic_write_bytes, atomic_write_text
+    from .io.fsutil import atomic_write_bytes, atomic_write_text
 
     atomic_write_bytes(png_path, summary.png)
     if json_path is not None:

@@ -133,7 +133,7 @@ def test_same_stem_in_one_folder_keeps_suffix(tmp_path, cmu_dir):
 
 
 def test_hash_covers_motion_skeleton_options_and_version(monkeypatch):
-    from kaihara_kf.scenes import load_scene
+    from kaihara_kf.render.scenes import load_scene
 
     opts = archive.options_key(load_scene("thumbnail"), None)
     h = archive.clip_hash(b"motion", b"skel", opts)
@@ -528,21 +528,22 @@ def test_archive_of_the_bundled_sample_needs_no_shared_data(tmp_path, assets_dir
 
 
 def test_gallery_extras_are_written_with_the_clip(tmp_path, cmu_dir, monkeypatch):
-    """kaihara_kf.preview's per-clip extras join the clip's file group."""
+    """kaihara_kf.render.preview's per-clip extras join the clip's file group."""
     import types
 
     from kaihara_kf.archive import runner
-    from kaihara_kf.scenes import load_scene
+    from kaihara_kf.render.scenes import load_scene
 
-    fake = types.ModuleType("kaihara_kf.preview")
+    fake = types.ModuleType("kaihara_kf.render.preview")
     fake.EXTRA_OUTPUTS = {"card.png": "card", "preview.webp": "preview"}
     fake.clip_extras = lambda analysis, *, renderer, scene: {
         "card.png": b"card %d" % analysis.clip.n_frames, "preview.webp": b"webp"}
-    monkeypatch.setitem(sys.modules, "kaihara_kf.preview", fake)
+    monkeypatch.setitem(sys.modules, "kaihara_kf.render.preview", fake)
     import kaihara_kf
+    import kaihara_kf.render
 
-    monkeypatch.setattr(kaihara_kf, "preview", fake, raising=False)
-    from kaihara_kf.archive import task
+    # "from ..render import preview" reads the package attribute once the module was imported.
+    monkeypatch.setattr(kaihara_kf.render, "preview", fake, raising=False)
 
     src, out = tmp_path / "src", tmp_path / "out"
     _good_tree(src, cmu_dir)

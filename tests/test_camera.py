@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kaihara_kf.camera import choose_view, facing_directions, frame_tiles, parse_view
+from kaihara_kf.render.camera import choose_view, facing_directions, frame_tiles, parse_view
 from kaihara_kf.errors import UsageError
-from kaihara_kf.meshing import build_body
+from kaihara_kf.render.figures import build_body
 from kaihara_kf.pipeline import sheet_input
-from kaihara_kf.scenes import Scene
-from kaihara_kf.sheet import _anchor, local_ground, plan_tiles
+from kaihara_kf.render.scenes import Scene
+from kaihara_kf.render.sheet import _anchor, local_ground, plan_tiles
 
 CLIPS = ("02_01", "13_39", "05_06")
 
@@ -122,7 +122,7 @@ def test_presets(analyses):
 
 
 def test_camera_basis_is_orthonormal_right_handed():
-    from kaihara_kf.camera import View
+    from kaihara_kf.render.camera import View
 
     for az, el in ((0, 0), (37, 14), (-120, 60), (200, 90), (10, -30)):
         v = View("fixed", az, el)
@@ -166,7 +166,7 @@ def test_every_joint_inside_every_tile_with_one_scale(analyses, clip, view):
 
 
 def test_fit_aspect_widens_to_the_content():
-    from kaihara_kf.camera import View
+    from kaihara_kf.render.camera import View
 
     v = View("fixed", 0.0, 0.0)
     c = np.array([[-3.0, 0.5, 0.0], [3.0, 1.5, 0.0]])

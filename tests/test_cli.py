@@ -192,7 +192,7 @@ def test_unwritable_output_is_exit_2_naming_the_path(target, fragment, walk_path
 
 
 def test_full_disk_is_exit_2_and_leaves_no_temp_file(walk_path, tmp_path, capsys, monkeypatch):
-    from kaihara_kf import fsutil
+    from kaihara_kf.io import fsutil
 
     def full(fd):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))

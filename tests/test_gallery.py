@@ -3,7 +3,7 @@
 A real archive (``python -m kaihara_kf archive SRC OUT --workers 1 --scene
 thumbnail``) over a few short CMU clips — one in a folder, one named with
 ``< > & ' " # ?`` — and a broken file; the card and preview of each clip are made
-with :func:`kaihara_kf.preview.clip_extras` (real OSMesa) and written beside the
+with :func:`kaihara_kf.render.preview.clip_extras` (real OSMesa) and written beside the
 sheets as the archive will, then :func:`kaihara_kf.archive.gallery.write_gallery` runs on
 the manifest. Headless Chromium, driven over the DevTools protocol on a pipe
 (``--remote-debugging-pipe``: no websocket package), opens the pages from disk;
@@ -30,7 +30,7 @@ import pytest
 
 from conftest import run_cli, run_python
 from kaihara_kf.archive import gallery
-from kaihara_kf.preview import EXTRA_OUTPUTS, card_selection, clip_extras, preview_frames
+from kaihara_kf.render.preview import EXTRA_OUTPUTS, card_selection, clip_extras, preview_frames
 
 REPO = Path(__file__).resolve().parent.parent
 WEIRD = "weird <i>&'\"#?"  # a clip name that must survive HTML, JSON, URLs and the file system
@@ -261,7 +261,7 @@ def site(tmp_path_factory, cmu_dir, cmu_bvh_dir):
     assert run.returncode == 3, run.stderr  # the broken clip
     records = [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
     from kaihara_kf.pipeline import analyze_file
-    from kaihara_kf.rendering import get_renderer
+    from kaihara_kf.render.backend import get_renderer
 
     renderer = get_renderer()
     extras = {}
@@ -401,7 +401,7 @@ def test_old_records_fall_back_and_odd_values_do_not_break_the_page():
 
 
 def test_modules_import_without_pillow():
-    code = ("import sys, kaihara_kf.archive.gallery, kaihara_kf.preview, kaihara_kf.thumbnails; "
+    code = ("import sys, kaihara_kf.archive.gallery, kaihara_kf.render.preview, kaihara_kf.render.thumbnails; "
             "print(sorted(m for m in ('PIL', 'pyrender', 'OpenGL', 'trimesh', 'dask') if m in sys.modules))")
     run = run_python(code, timeout=60)
     assert run.returncode == 0 and run.stdout.strip() == "[]", run.stderr

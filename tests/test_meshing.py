@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kaihara_kf.meshing import (CENTRE, FULL_DETAIL, LEFT, RIGHT, build_body, build_figures, choose_detail,
+from kaihara_kf.render.figures import (CENTRE, FULL_DETAIL, LEFT, RIGHT, build_body, build_figures, choose_detail,
                                 figure_trimesh, mesh_arrays, point_sides, ring_count, skeleton_size, unit_mesh,
                                 unit_meshes)
 

@@ -12,7 +12,7 @@ from conftest import run_cli, run_python
 from PIL import Image
 
 from kaihara_kf.pipeline import render_analysis, sheet_input
-from kaihara_kf.scenes import Scene
+from kaihara_kf.render.scenes import Scene
 
 def _run(args, env=None, code=None):
     return run_python(code, env=env) if code else run_cli(*args, env=env)
@@ -20,13 +20,13 @@ def _run(args, env=None, code=None):
 
 @pytest.fixture(scope="module")
 def renderer():
-    from kaihara_kf.rendering import get_renderer
+    from kaihara_kf.render.backend import get_renderer
 
     return get_renderer("osmesa")
 
 
 def test_one_renderer_per_process(renderer):
-    from kaihara_kf.rendering import Renderer, get_renderer
+    from kaihara_kf.render.backend import Renderer, get_renderer
 
     assert get_renderer() is renderer and get_renderer("osmesa") is renderer
     assert isinstance(renderer, Renderer) and renderer.name == "osmesa"
@@ -53,9 +53,9 @@ def test_figure_in_and_inside_every_tile(cmu_dir, renderer, clip):
 
 def test_render_alpha_and_colours(walk_analysis, renderer):
     """The backend returns premultiplied RGBA with a transparent background and both side colours."""
-    from kaihara_kf.camera import choose_view, frame_tiles
-    from kaihara_kf.meshing import build_body, build_figures
-    from kaihara_kf.rendering import RenderRequest
+    from kaihara_kf.render.camera import choose_view, frame_tiles
+    from kaihara_kf.render.figures import build_body, build_figures
+    from kaihara_kf.render.backend import RenderRequest
 
     p = walk_analysis.poses
     body = build_body(p.names, p.parents, p.positions, landmarks=p.landmarks)
@@ -120,8 +120,8 @@ def test_level_of_detail_looks_like_full_detail(walk_analysis, renderer):
     """The sheet's tessellation (from its scale) against the fixed full detail: the same picture."""
     import dataclasses
 
-    from kaihara_kf import sheet
-    from kaihara_kf.meshing import FULL_DETAIL
+    from kaihara_kf.render import sheet
+    from kaihara_kf.render.figures import FULL_DETAIL
 
     scene = Scene()
     plan = sheet.plan_sheet(sheet_input(walk_analysis), scene, "grid")
@@ -175,8 +175,8 @@ def test_missing_osmesa_says_what_to_install(walk_path, tmp_path):
 def test_imports_stay_light_and_set_no_environment():
     code = (
         "import os, sys\n"
-        "import kaihara_kf, kaihara_kf.sheet, kaihara_kf.rendering, kaihara_kf.camera, kaihara_kf.meshing\n"
-        "import kaihara_kf.scenes, kaihara_kf.pipeline\n"
+        "import kaihara_kf, kaihara_kf.render.sheet, kaihara_kf.render.backend, kaihara_kf.render.camera, kaihara_kf.render.figures\n"
+        "import kaihara_kf.render.scenes, kaihara_kf.pipeline\n"
         "heavy = [m for m in ('OpenGL', 'pyrender', 'trimesh', 'PIL') if m in sys.modules]\n"
         "print(heavy, os.environ.get('PYOPENGL_PLATFORM'))\n"
     )
@@ -230,7 +230,7 @@ def test_threads_share_one_renderer(walk_analysis, renderer):
 _GL_BOOKKEEPING = """
 import sys
 from kaihara_kf.pipeline import analyze_file, render_analysis
-from kaihara_kf.rendering import get_renderer, release_renderers
+from kaihara_kf.render.backend import get_renderer, release_renderers
 
 r = get_renderer(sys.argv[1])
 from OpenGL import contextdata  # after get_renderer has chosen the platform

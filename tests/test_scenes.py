@@ -8,7 +8,7 @@ import tomllib
 import pytest
 
 from kaihara_kf.errors import SceneError
-from kaihara_kf.scenes import SCENES_DIR, Scene, load_scene, resolve_scene, scene_from_mapping, scene_names
+from kaihara_kf.render.scenes import SCENES_DIR, Scene, load_scene, resolve_scene, scene_from_mapping, scene_names
 
 
 def test_dataclass_defaults_equal_default_toml():

@@ -11,9 +11,9 @@ from PIL import Image
 
 from kaihara_kf.errors import UsageError
 from kaihara_kf.pipeline import render_analysis, sheet_input, summarize, write_summary
-from kaihara_kf.rendering import FakeRenderer, Renderer, get_renderer
-from kaihara_kf.scenes import Scene, load_scene, scene_from_mapping
-from kaihara_kf.sheet import display_offsets, render_sheet
+from kaihara_kf.render.backend import FakeRenderer, Renderer, get_renderer
+from kaihara_kf.render.scenes import Scene, load_scene, scene_from_mapping
+from kaihara_kf.render.sheet import display_offsets, render_sheet
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +134,7 @@ def test_unknown_layout_is_a_usage_error(walk_analysis_6):
 
 
 def test_font_fallback_when_dejavu_is_absent(walk_analysis_6, monkeypatch):
-    from kaihara_kf import sheet
+    from kaihara_kf.render import sheet
 
     sheet.load_font.cache_clear()
     monkeypatch.setattr(sheet, "FONT_CANDIDATES", ("/nonexistent/DejaVuSans{}.ttf",))
@@ -169,7 +169,7 @@ def test_summarize_with_a_fake_renderer(walk_path):
 # --- issue #13 / #15 / #12: layouts that stay readable, the body mask, the score plot -------------
 
 def test_long_strip_wraps_into_two_rows_without_cut_labels(cmu_dir):
-    from kaihara_kf import sheet
+    from kaihara_kf.render import sheet
     from kaihara_kf.pipeline import analyze_file
 
     a = analyze_file(cmu_dir / "135_06.amc")  # 24 keyframes: once a 2116 px strip with "f1287 · 10…"
@@ -194,7 +194,7 @@ def test_long_strip_wraps_into_two_rows_without_cut_labels(cmu_dir):
 
 
 def test_strip_of_many_keyframes_shows_the_most_important(cmu_dir):
-    from kaihara_kf import sheet
+    from kaihara_kf.render import sheet
     from kaihara_kf.pipeline import analyze_file
 
     a = analyze_file(cmu_dir / "135_06.amc", count=40)
@@ -227,7 +227,7 @@ def test_card_shows_six_key_poses_large_in_time_order(cmu_dir):
 
 def _synthetic_input(with_mask: bool):
     """A walking stick body with a floor-level root node far behind it and a long finger tip."""
-    from kaihara_kf.sheet import SheetInput
+    from kaihara_kf.render.sheet import SheetInput
 
     names = ("Reference", "Hips", "Spine", "Head", "LeftUpLeg", "LeftFoot", "RightUpLeg", "RightFoot",
              "LeftHand", "LeftFingerTip")
@@ -251,7 +251,7 @@ def _synthetic_input(with_mask: bool):
 
 
 def test_points_outside_the_body_are_neither_drawn_nor_framed():
-    from kaihara_kf import sheet
+    from kaihara_kf.render import sheet
 
     scene = Scene()
     masked = sheet.plan_sheet(_synthetic_input(True), scene, "grid")
@@ -268,7 +268,7 @@ def test_points_outside_the_body_are_neither_drawn_nor_framed():
 
 
 def test_header_names_the_method_and_the_plot_its_score(walk_analysis_6):
-    from kaihara_kf import sheet
+    from kaihara_kf.render import sheet
 
     inp = sheet_input(walk_analysis_6)
     plan = sheet.plan_sheet(inp, Scene(), "grid")
@@ -287,7 +287,7 @@ def test_header_names_the_method_and_the_plot_its_score(walk_analysis_6):
 def test_score_plot_is_bounded_for_any_fps_and_shows_nan(walk_analysis_6):
     import dataclasses
 
-    from kaihara_kf import sheet
+    from kaihara_kf.render import sheet
 
     for fps in (1e-200, 1e-3, 1.0, 1e4):
         assert 0 < sheet._nice_step((walk_analysis_6.poses.positions.shape[0] - 1) / fps) * 11 >= (
@@ -308,7 +308,7 @@ def test_score_plot_is_bounded_for_any_fps_and_shows_nan(walk_analysis_6):
 
 
 def test_stages_are_separate_and_deterministic(walk_analysis_6):
-    from kaihara_kf import sheet
+    from kaihara_kf.render import sheet
 
     inp, scene = sheet_input(walk_analysis_6), Scene()
     plan = sheet.plan_sheet(inp, scene, "grid")
@@ -326,7 +326,7 @@ def test_stages_are_separate_and_deterministic(walk_analysis_6):
 
 
 def test_png_writer_is_plain_and_lossless():
-    from kaihara_kf.sheet import encode_png
+    from kaihara_kf.render.sheet import encode_png
 
     rng = np.random.default_rng(1)
     img = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)

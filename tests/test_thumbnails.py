@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from conftest import run_cli
-from kaihara_kf.thumbnails import ThumbItem, _md, markdown_summary
+from kaihara_kf.render.thumbnails import ThumbItem, _md, markdown_summary
 
 REPO = Path(__file__).resolve().parent.parent
 ODD = "odd|name_*[x]"  # Markdown table specials in a file name

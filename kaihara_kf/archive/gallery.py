@@ -43,7 +43,7 @@ from os import PathLike
 from pathlib import Path
 from urllib.parse import quote
 
-from ..fsutil import atomic_write_text
+from ..io.fsutil import atomic_write_text
 
 __all__ = ["INDEX", "write_gallery", "render_index", "render_clip_page", "index_entries", "clip_page_path",
            "gallery_order", "PAGE_SIZE", "INDEX"]

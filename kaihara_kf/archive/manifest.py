@@ -14,7 +14,7 @@ import os
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
-from ..fsutil import atomic_write_text
+from ..io.fsutil import atomic_write_text
 
 __all__ = ["MANIFEST", "JOURNAL", "ManifestRecord", "read_records", "previous_records", "write_manifest",
            "Journal", "STATUSES"]

@@ -22,7 +22,7 @@ import re
 from pathlib import Path
 
 from ..errors import OutputError
-from ..fsutil import write_temp
+from ..io.fsutil import write_temp
 
 __all__ = ["write_clip_files", "sweep_parts", "clip_outputs"]
 

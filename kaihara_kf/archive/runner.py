@@ -129,7 +129,7 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
         raise UsageError(f"--timeout must be a positive number of seconds, got {timeout_s}")
     timeout_s = DEFAULT_TIMEOUT_S if timeout_s is None else float(timeout_s)
     max_bytes = MAX_FILE_BYTES if max_bytes is None else int(max_bytes)
-    from ..rendering import BACKENDS
+    from ..render.backend import BACKENDS
 
     if backend is not None and backend not in BACKENDS:
         raise UsageError(f"unknown render backend '{backend}'; choose one of {', '.join(BACKENDS)}")
@@ -248,7 +248,7 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
 
 def _resolve_scene(scene: str):
     """Load the preset here: a bad one is exit 2 before any work, and workers get it whole."""
-    from ..scenes import load_scene
+    from ..render.scenes import load_scene
 
     return load_scene(scene)
 

@@ -92,7 +92,7 @@ def _one_line(text) -> str:
 def summarise_bytes(job: ClipJob, motion: bytes, skeleton: bytes | None, scene):
     """Read the clip from its bytes, analyse and render it: a :class:`kaihara_kf.pipeline.Summary`."""
     from ..pipeline import analyze, render_analysis
-    from ..rendering import get_renderer
+    from ..render.backend import get_renderer
 
     clip = _read_clip(job, motion, skeleton)
     analysis = analyze(clip, **job.options.select_kwargs())
@@ -112,7 +112,7 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
     """Summarise one clip from its bytes; never raises for a bad clip.
 
     Runs in a Dask worker (or in-process for the benchmark baseline). ``scene`` is
-    a resolved :class:`~kaihara_kf.scenes.Scene` (shipped whole: workers need no
+    a resolved :class:`~kaihara_kf.render.scenes.Scene` (shipped whole: workers need no
     scene file); ``work`` stands in for :func:`summarise_bytes` in tests.
     """
     import socket
@@ -166,13 +166,13 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
 
 
 def gallery_extras(summary, job: ClipJob, scene) -> tuple[tuple[str, str, bytes], ...]:
-    """The gallery's per-clip extras (card, animated preview), from :mod:`kaihara_kf.preview`.
+    """The gallery's per-clip extras (card, animated preview), from :mod:`kaihara_kf.render.preview`.
 
     ``preview.clip_extras(analysis, renderer=, scene=)`` gives ``{suffix: bytes}`` and
     ``preview.EXTRA_OUTPUTS`` the ``outputs`` key of each suffix.
     """
-    from .. import preview
-    from ..rendering import get_renderer
+    from ..render import preview
+    from ..render.backend import get_renderer
 
     files = preview.clip_extras(summary.analysis, renderer=get_renderer(job.backend), scene=scene)
     return tuple((suffix, preview.EXTRA_OUTPUTS[suffix], bytes(data)) for suffix, data in files.items())

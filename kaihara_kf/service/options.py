@@ -27,7 +27,7 @@ _UNIT_PATTERN = rf"^(?:{'|'.join(UNITS)}|\d{{1,6}}(?:\.\d{{1,9}})?(?:[eE][+-]?\d
 
 def scene_names() -> tuple[str, ...]:
     """Preset names the ``scene`` option accepts (``scenes/*.toml`` stems)."""
-    from ..scenes import scene_names as _names
+    from ..render.scenes import scene_names as _names
 
     return tuple(_names())
 

@@ -1,7 +1,7 @@
 """A fixed pool of spawned render worker processes, one job at a time each.
 
 Each worker keeps its own cached OSMesa renderer
-(:func:`kaihara_kf.rendering.get_renderer`). A job past its deadline, or a worker that
+(:func:`kaihara_kf.render.backend.get_renderer`). A job past its deadline, or a worker that
 dies (segfault in GL, ``os._exit``), costs only that request: the worker is killed and
 replaced, other requests carry on.
 """

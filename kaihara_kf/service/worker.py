@@ -77,7 +77,7 @@ def _warm_up() -> None:
         from .. import pipeline  # noqa: F401
         from ..features import compute_features  # noqa: F401
         from ..kinematics import forward_kinematics  # noqa: F401
-        from ..rendering import get_renderer
+        from ..render.backend import get_renderer
 
         get_renderer()
     except Exception:

@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import TextIO
 from urllib.parse import quote
 
-from .errors import KaiharaError, RenderBackendError, UsageError
+from ..errors import KaiharaError, RenderBackendError, UsageError
 
 __all__ = ["ThumbItem", "ThumbResult", "collect_inputs", "run_thumbnails", "markdown_summary"]
 
@@ -79,7 +79,7 @@ class ThumbResult:
 # --- inputs ----------------------------------------------------------------------------
 
 def _motion_suffixes() -> tuple[str, ...]:
-    from .io import MOTION_SUFFIXES
+    from ..io import MOTION_SUFFIXES
 
     return MOTION_SUFFIXES
 
@@ -97,7 +97,7 @@ def _walk(folder: Path) -> list[Path]:
 
 def _clips_using(asf: Path) -> list[Path]:
     """The ``.amc`` files beside ``asf`` whose skeleton is that file (the reader's rule)."""
-    from .io.asfamc import find_skeleton
+    from ..io.asfamc import find_skeleton
 
     out = []
     for amc in sorted(asf.parent.glob("*.amc")) + sorted(asf.parent.glob("*.AMC")):
@@ -241,7 +241,7 @@ def run_thumbnails(inputs: Sequence[str], output: str | PathLike, *, markdown: s
 
     renderer = scene = None
     if items:
-        from .rendering import get_renderer
+        from .backend import get_renderer
         from .scenes import load_scene
 
         scene = load_scene("thumbnail")
@@ -269,7 +269,7 @@ def run_thumbnails(inputs: Sequence[str], output: str | PathLike, *, markdown: s
             print(f"{PROG}: failed: {item.error}", file=stream)
     result = ThumbResult(items=items, notes=notes)
     if markdown is not None:
-        from .fsutil import atomic_write_text
+        from ..io.fsutil import atomic_write_text
 
         md = Path(markdown)
         atomic_write_text(md, markdown_summary(items, md.parent, notes=notes, image_url=image_url,
@@ -279,7 +279,7 @@ def run_thumbnails(inputs: Sequence[str], output: str | PathLike, *, markdown: s
 
 
 def _render_one(item: ThumbItem, *, renderer, scene, skeleton, view, json_sidecar, **select) -> None:
-    from .pipeline import analyze_file, render_analysis, write_summary
+    from ..pipeline import analyze_file, render_analysis, write_summary
 
     read = {k: select.pop(k) for k in ("fps", "unit", "up", "mapping")}
     analysis = analyze_file(item.motion, skeleton, **read, **select)

@@ -5,7 +5,7 @@ camera, lights) into a premultiplied RGBA image ``(H, W, 4) uint8`` whose
 background is transparent (alpha 0), so the sheet composes tiles, floors and
 labels itself. Backends:
 
-- ``osmesa`` (default) and ``egl``: :mod:`kaihara_kf.rendering.pyrender_backend`,
+- ``osmesa`` (default) and ``egl``: :mod:`kaihara_kf.render.backend.pyrender_backend`,
   the only module that touches OpenGL;
 - ``fake``: :class:`FakeRenderer`, projected stick figures drawn with
   Pillow, no GL, for tests of everything around the renderer.
@@ -24,7 +24,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..errors import UsageError
+from ...errors import UsageError
 
 __all__ = ["BACKENDS", "RenderRequest", "Renderer", "FakeRenderer", "get_renderer", "release_renderers"]
 
@@ -37,16 +37,16 @@ class RenderRequest:
 
     Attributes
     ----------
-    figures : tuple[kaihara_kf.meshing.Figure, ...]
+    figures : tuple[kaihara_kf.render.figures.Figure, ...]
         Drawn together into one image (a sheet draws all its tiles at once, each
-        figure moved to its tile's place: see ``kaihara_kf.sheet``).
-    camera : kaihara_kf.camera.Camera
+        figure moved to its tile's place: see ``kaihara_kf.render.sheet``).
+    camera : kaihara_kf.render.camera.Camera
     tile : int
         Which of ``camera.targets`` to look at.
     ambient, key, fill : float
-        Light intensities (see :class:`kaihara_kf.scenes.LightStyle`).
-    detail : kaihara_kf.meshing.Detail or None
-        Tessellation (:func:`kaihara_kf.meshing.choose_detail`); None: the full
+        Light intensities (see :class:`kaihara_kf.render.scenes.LightStyle`).
+    detail : kaihara_kf.render.figures.Detail or None
+        Tessellation (:func:`kaihara_kf.render.figures.choose_detail`); None: the full
         fixed detail.
     """
 

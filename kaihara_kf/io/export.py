@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import FeatureMatrix, Poses
+from ..model import FeatureMatrix, Poses
 
 __all__ = ["positions_csv", "features_csv", "write_positions", "write_features"]
 

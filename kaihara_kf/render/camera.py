@@ -49,7 +49,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import UsageError
+from ..errors import UsageError
 
 __all__ = ["View", "Camera", "parse_view", "facing_directions", "choose_view", "frame_tiles"]
 

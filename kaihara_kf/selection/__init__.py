@@ -53,8 +53,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import UsageError
-from .model import Selection
+from ..errors import UsageError
+from ..model import Selection
 
 __all__ = [
     "METHODS",
@@ -261,7 +261,7 @@ def logical_moments(values: np.ndarray, names=None) -> np.ndarray:
     A matrix of other columns has no moments.
     """
     if names is None:
-        from .features import FEATURE_NAMES as names
+        from ..features import FEATURE_NAMES as names
     names = tuple(names)
     if values.shape[1] != len(names):
         return np.zeros(0, dtype=np.int64)

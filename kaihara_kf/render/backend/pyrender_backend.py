@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RenderBackendError
+from ...errors import RenderBackendError
 
 __all__ = ["PLATFORMS", "resolve_platform", "PyrenderRenderer"]
 
@@ -236,7 +236,7 @@ class PyrenderRenderer:
         cam = request.camera
         amb = float(request.ambient)
         scene = pr.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[amb, amb, amb])
-        from ..meshing import mesh_arrays
+        from ..figures import mesh_arrays
 
         # One instanced primitive per (mesh, colour) for all figures together: a sheet
         # is a handful of draws, not a handful per tile. Groups keep first-seen order.

@@ -17,9 +17,9 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import SceneError
-from .options import LAYOUTS
-from .resources import scenes_dir
+from ..errors import SceneError
+from ..options import LAYOUTS
+from ..resources import scenes_dir
 
 __all__ = ["Scene", "SheetStyle", "TileStyle", "FigureStyle", "LightStyle", "FloorStyle",
            "CameraStyle", "LabelStyle", "SCENES_DIR", "scene_names", "load_scene", "resolve_scene"]

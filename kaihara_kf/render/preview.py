@@ -17,7 +17,7 @@ manifest record's ``outputs`` as ``card`` and ``preview``
     An animated WebP loop (about :data:`PREVIEW_FPS` frames per second of clip
     time, at most :data:`PREVIEW_MAX_FRAMES` frames of 100 ms, so at most 4 s;
     a longer clip plays faster), :data:`PREVIEW_HEIGHT` px tall. Same view
-    (:func:`kaihara_kf.camera.choose_view` over the whole clip), one scale for
+    (:func:`kaihara_kf.render.camera.choose_view` over the whole clip), one scale for
     all frames, the scene's colours and lights; the camera follows the body
     sideways (smoothed) over a fixed floor line, so a jump rises and a walk
     walks on the spot of the image.
@@ -34,9 +34,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from .model import Selection
-    from .pipeline import Analysis
-    from .rendering import Renderer
+    from ..model import Selection
+    from ..pipeline import Analysis
+    from .backend import Renderer
     from .scenes import Scene
 
 __all__ = ["clip_extras", "card_png", "preview_webp", "card_selection", "preview_frames",
@@ -64,9 +64,9 @@ def clip_extras(analysis: Analysis, *, renderer: Renderer, scene: Scene | str | 
     Parameters
     ----------
     analysis : kaihara_kf.pipeline.Analysis
-    renderer : kaihara_kf.rendering.Renderer
+    renderer : kaihara_kf.render.backend.Renderer
         The one the sheet was drawn with (a worker's cached renderer).
-    scene : kaihara_kf.scenes.Scene, preset name, path or None
+    scene : kaihara_kf.render.scenes.Scene, preset name, path or None
         The sheet's scene: its colours, lights, floor and label colour carry over
         (sizes do not). None: ``default``.
     """
@@ -117,7 +117,7 @@ def _card_tile_width(keyframes, fps: float) -> int:
 
 def card_png(analysis: Analysis, *, renderer: Renderer, scene: Scene) -> bytes:
     """The card image (see the module docstring); PNG bytes."""
-    from .pipeline import Analysis, sheet_input
+    from ..pipeline import Analysis, sheet_input
     from .sheet import render_sheet
 
     sub = Analysis(clip=analysis.clip, poses=analysis.poses, features=analysis.features,
@@ -160,7 +160,7 @@ def preview_webp(analysis: Analysis, *, renderer: Renderer, scene: Scene) -> byt
     from PIL import Image
 
     from .camera import Camera
-    from .pipeline import sheet_input
+    from ..pipeline import sheet_input
     from .sheet import plan_tiles, render_tiles
 
     inp = sheet_input(analysis)

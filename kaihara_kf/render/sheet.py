@@ -39,8 +39,8 @@ go) → :func:`draw_page` (tile placement with numpy, text and the score plot wi
 Pillow, PNG). :func:`render_sheet` runs them in order.
 
 Every tile of a sheet shares one orthographic scale and one floor line
-(:mod:`kaihara_kf.camera`); the tessellation follows from that scale
-(:func:`kaihara_kf.meshing.choose_detail`). The floor is drawn in 2-D under the
+(:mod:`kaihara_kf.render.camera`); the tessellation follows from that scale
+(:func:`kaihara_kf.render.figures.choose_detail`). The floor is drawn in 2-D under the
 rendered figure: ``shadow`` is the figure projected straight down onto the
 ground, blurred, and darker where a body part is close to the ground, so
 contact reads at a glance; ``grid`` is a world-fixed 0.5 m grid (it slides under
@@ -67,10 +67,10 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Camera, choose_view, frame_tiles
-from .errors import UsageError
-from .meshing import Body, Detail, build_body, build_figures, choose_detail
-from .options import LAYOUTS
-from .rendering import RenderRequest
+from ..errors import UsageError
+from .figures import Body, Detail, build_body, build_figures, choose_detail
+from ..options import LAYOUTS
+from .backend import RenderRequest
 from .scenes import Scene
 
 __all__ = ["SheetInput", "SheetResult", "TileInfo", "TilePlan", "RenderedTiles", "ComposedTiles", "PageLayout",
@@ -179,7 +179,7 @@ class SheetResult:
         ``(width, height)`` pixels.
     layout : str
     camera : dict
-        :meth:`kaihara_kf.camera.Camera.to_dict` plus the tessellation.
+        :meth:`kaihara_kf.render.camera.Camera.to_dict` plus the tessellation.
     tiles : tuple[TileInfo, ...]
     timings : dict
         Seconds per stage: plan, render, compose, layout, draw, png (and the
@@ -535,17 +535,17 @@ class TilePlan:
     Attributes
     ----------
     layout : str
-    body : kaihara_kf.meshing.Body
-    view : kaihara_kf.camera.View
-    camera : kaihara_kf.camera.Camera
+    body : kaihara_kf.render.figures.Body
+    view : kaihara_kf.render.camera.View
+    camera : kaihara_kf.render.camera.Camera
         One target per tile, one scale for all.
-    detail : kaihara_kf.meshing.Detail
+    detail : kaihara_kf.render.figures.Detail
         Tessellation chosen from ``camera.metres_per_pixel``.
     frames : (T,) int64
         The frame each tile shows (overlay: its first keyframe).
     rows : tuple[str, ...], (T,)
         'keyframes' | 'uniform' | 'overlay'.
-    figures : tuple[kaihara_kf.meshing.Figure, ...], (N,)
+    figures : tuple[kaihara_kf.render.figures.Figure, ...], (N,)
         Posed figures (overlay: N = K figures in one tile).
     figure_tile : (N,) int64
         The tile each figure stands in.
@@ -1040,7 +1040,7 @@ def _nice_step(span: float, max_ticks: int = 10) -> float:
 def _score_title(inp: SheetInput) -> str:
     """What the plotted score is: ``params["score_label"]`` (+ ``score_unit``), else the
     method's entry in ``selection.SCORE_LABELS``, else "selection score (METHOD)"."""
-    from . import selection
+    from .. import selection
 
     p = inp.params
     method = p.get("method")
@@ -1190,9 +1190,9 @@ def draw_page(inp: SheetInput, plan: TilePlan, composed: ComposedTiles, page: Pa
 # --- the sheet ------------------------------------------------------------------------
 
 def render_sheet(inp: SheetInput, scene: Scene, *, layout=None, view="auto", renderer=None) -> SheetResult:
-    """Plan, render, compose, lay out and draw one sheet; ``renderer`` is a :class:`~kaihara_kf.rendering.Renderer`."""
+    """Plan, render, compose, lay out and draw one sheet; ``renderer`` is a :class:`~kaihara_kf.render.backend.Renderer`."""
     if renderer is None:
-        from .rendering import get_renderer
+        from .backend import get_renderer
 
         renderer = get_renderer()
     layout = layout or scene.sheet.layout
