@@ -18,6 +18,12 @@ that says what is wrong and, where it helps, what to do next. The CLI prints
     ├── OutputError(path, detail)     an output that cannot be written (directory, read-only, disk full)
     └── NumericError(source, stage)   a stage produced non-finite or absurd values (names stage + frame)
 
+Each class also carries ``retryable`` (can the same request succeed later with the
+same input: the archive retries on it, the service's 5xx answers mean it). An error
+that an option can fix carries that option's name from :data:`kaihara_kf.options.OPTIONS`
+in ``option`` (e.g. ``"fps"``); its message is neutral (no command-line flag, no form
+field), and each shell says how to set the option in its own terms.
+
 This module imports nothing.
 """
 
@@ -46,10 +52,14 @@ class KaiharaError(Exception):
     #: label it (``outcome``): one mapping, read from the class, never re-tabulated.
     http_status = 422
     outcome = "invalid_input"
+    #: Whether the same input may succeed later (the machine's side failed, not the input's).
+    retryable = False
 
-    def __init__(self, message: str):
+    def __init__(self, message: str, *, option: str | None = None):
         # One line, always: the CLI and the service forward it verbatim.
         super().__init__(" ".join(str(message).split()))
+        #: The option (a name in ``options.OPTIONS``) that would fix this, if one would.
+        self.option = option
 
     @property
     def message(self) -> str:
@@ -65,14 +75,14 @@ class InputError(KaiharaError):
 
     outcome = "malformed_file"
 
-    def __init__(self, path, line: int | None, detail: str):
+    def __init__(self, path, line: int | None, detail: str, *, option: str | None = None):
         self.path = None if path is None else str(path)
         self.line = line
         self.detail = " ".join(str(detail).split())
         where = _basename(self.path) if self.path else "<input>"
         if line is not None:
             where = f"{where}:{line}"
-        super().__init__(f"{where}: {self.detail}")
+        super().__init__(f"{where}: {self.detail}", option=option)
 
 
 class AsfError(InputError):
@@ -98,13 +108,13 @@ class SceneError(KaiharaError):
     http_status = 500
     outcome = "scene_invalid"
 
-    def __init__(self, path, key: str | None, detail: str):
+    def __init__(self, path, key: str | None, detail: str, *, option: str | None = None):
         self.path = None if path is None else str(path)
         self.key = key
         where = _basename(self.path) if self.path else "<scene>"
         if key:
             where = f"{where}: key '{key}'"
-        super().__init__(f"{where}: {detail}")
+        super().__init__(f"{where}: {detail}", option=option)
 
 
 class RenderBackendError(KaiharaError):
@@ -112,6 +122,7 @@ class RenderBackendError(KaiharaError):
 
     http_status = 503
     outcome = "render_unavailable"
+    retryable = True
 
 
 class OutputError(KaiharaError):
@@ -124,11 +135,12 @@ class OutputError(KaiharaError):
     # The input was fine: a server or an archive run may retry once the disk is fixed.
     http_status = 500
     outcome = "unwritable_output"
+    retryable = True
 
-    def __init__(self, path, detail: str):
+    def __init__(self, path, detail: str, *, option: str | None = None):
         self.path = str(path)
         self.detail = " ".join(str(detail).split())
-        super().__init__(f"cannot write {self.path}: {self.detail}")
+        super().__init__(f"cannot write {self.path}: {self.detail}", option=option)
 
 
 class NumericError(KaiharaError):
@@ -140,13 +152,13 @@ class NumericError(KaiharaError):
 
     outcome = "bad_values"
 
-    def __init__(self, source, stage: str, frame: int | None, detail: str):
+    def __init__(self, source, stage: str, frame: int | None, detail: str, *, option: str | None = None):
         self.path = None if source is None else str(source)
         self.stage = stage
         self.frame = frame
         self.detail = " ".join(str(detail).split())
         where = _basename(self.path) if self.path else "<input>"
-        super().__init__(f"{where}: {stage}: {self.detail}")
+        super().__init__(f"{where}: {stage}: {self.detail}", option=option)
 
 
 def _basename(path: str) -> str:
