@@ -237,3 +237,81 @@ def try_variant(source: Source, kind: str, seed: int, *, child: bool = False) ->
 
 def peak_rss_children_mb() -> float:
     return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+
+
+# --- hostile paths: every path an option takes (issue 30) ----------------------------------
+#
+# A path option's value can name something that is not a file of its kind: a device that
+# never ends (/dev/zero), a FIFO nobody writes (an open would wait forever), a folder, a file
+# far over the kind's bound. Each must be refused at once, in one line, exit 2, naming what
+# the path is. The options come from ``options.OPTIONS`` (every option whose value is a path),
+# the bounds from ``io.FILE_KINDS``: a new path option is covered here without a new test.
+
+#: hostile path -> a word its one-line error must contain.
+HOSTILE_PATHS = {
+    "dev-zero": "character device",
+    "fifo": "FIFO",
+    "folder": "directory",
+    "oversized": "over the read limit",
+}
+
+
+def path_options() -> list:
+    """The options of :data:`kaihara_kf.options.OPTIONS` whose value is a file path."""
+    from kaihara_kf.options import OPTIONS
+
+    return [o for o in OPTIONS if o.kind == "path" or "PATH" in (o.metavar or "")]
+
+
+def file_kind_of(option_name: str) -> str:
+    """The :data:`kaihara_kf.io.FILE_KINDS` row an option's file is read as (KeyError if none)."""
+    from kaihara_kf.io import FILE_KINDS
+
+    rows = [k for k, spec in FILE_KINDS.items() if spec.option == option_name]
+    if not rows:
+        raise KeyError(f"option {option_name!r} takes a path but io.FILE_KINDS has no row for it")
+    return rows[0]
+
+
+def hostile_path(how: str, folder: Path, kind: str) -> Path:
+    """Make one hostile path of ``how`` (a key of :data:`HOSTILE_PATHS`) in ``folder`` for a file of ``kind``.
+
+    The oversized file is sparse: its size is one byte over the kind's bound
+    (1 GiB where the kind has none), costing no disk.
+    """
+    from kaihara_kf.io import FILE_KINDS
+
+    spec = FILE_KINDS[kind]
+    suffix = spec.suffixes[0] if spec.suffixes else ".toml"
+    if how == "dev-zero":
+        return Path("/dev/zero")
+    path = folder / f"{how}{suffix}"
+    if how == "fifo":
+        os.mkfifo(path)
+    elif how == "folder":
+        path.mkdir()
+    elif how == "oversized":
+        with open(path, "wb") as fh:
+            fh.truncate((spec.max_bytes or (1 << 30)) + 1)
+    else:
+        raise ValueError(how)
+    return path
+
+
+def option_argv(option, value: Path, folder: Path) -> list[str]:
+    """A CLI call that hands ``value`` to ``option``: ``select`` for reader and selection
+    options, ``render`` (which takes every option of the table) otherwise."""
+    motion = str(REPO / "assets" / "sample_01.amc")
+    if option.group in ("read", "select"):
+        return ["select", motion, f"--{option.name}", str(value), "--json"]
+    return ["render", motion, f"--{option.name}", str(value), "-o", str(folder / "out.png")]
+
+
+def path_verdict(code: int, stdout: str, err: list[str], expected: str) -> str | None:
+    """``None`` when a hostile path got exit 2 and one error line containing ``expected``."""
+    problem = verdict(code, stdout, err)
+    if problem is None and code != 2:
+        problem = f"exit {code}: the path was accepted"
+    if problem is None and expected not in err[0]:
+        problem = f"the error does not say {expected!r}: {err[0]}"
+    return problem

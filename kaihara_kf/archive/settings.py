@@ -28,12 +28,13 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from ..errors import UsageError
+from ..io import FILE_KINDS, PathError, ReadLimitError, check_path, read_bounded
 
 __all__ = ["SETTINGS_FILE", "KEYS", "ClipOptions", "FolderSettings", "root_settings", "folder_settings"]
 
 SETTINGS_FILE = "kaihara.toml"
-#: Largest settings file read (a settings file is a few lines).
-MAX_SETTINGS_BYTES = 64 * 1024
+#: Largest settings file read (a settings file is a few lines): the "settings" row of io.FILE_KINDS.
+MAX_SETTINGS_BYTES = FILE_KINDS["settings"].max_bytes
 
 
 def _keys() -> tuple[str, ...]:
@@ -103,8 +104,10 @@ def root_settings(values: dict | None) -> FolderSettings:
         label = f"--{key}"
         if key in ("skeleton", "mapping"):
             path = Path(value).expanduser()
-            if not path.is_file():
-                raise UsageError(f"{label} {value}: no such file")
+            try:
+                check_path(path, key)  # missing, a FIFO, a device, a folder, too large: said as such
+            except (PathError, ReadLimitError) as exc:
+                raise UsageError(f"{label} {value}: {exc.detail}", option=key) from None
             path = path.resolve()
             if key == "skeleton":
                 skeleton = _check_skeleton(path, label)
@@ -135,16 +138,14 @@ def folder_settings(parent: FolderSettings, folder: Path, src: Path, rel: str) -
             raise UsageError(f"{name}: a link to outside SRC; put the settings file itself in SRC")
         st = os.stat(target)
         path = target
-    if not stat.S_ISREG(st.st_mode):
-        raise UsageError(f"{name}: not a regular file")
-    if st.st_size > MAX_SETTINGS_BYTES:
-        raise UsageError(f"{name}: {st.st_size} bytes; a settings file holds a few keys "
-                         f"(at most {MAX_SETTINGS_BYTES // 1024} KiB)")
+    try:
+        raw = read_bounded(path, "settings")  # regular files only, a few kB (FILE_KINDS)
+    except (PathError, ReadLimitError) as exc:
+        raise UsageError(f"{name}: {exc.detail}") from None
     import tomllib
 
     try:
-        with open(path, "rb") as fh:
-            data = tomllib.loads(fh.read(MAX_SETTINGS_BYTES + 1).decode("utf-8"))
+        data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise UsageError(f"{name}: not UTF-8 text; a settings file is TOML") from None
     except tomllib.TOMLDecodeError as exc:
@@ -168,8 +169,11 @@ def _overlay(parent: FolderSettings, data: dict, name: str, folder: Path, src: P
             target = Path(os.path.realpath(folder / value))
             if not _inside(target, src):
                 raise UsageError(f"{label}: '{value}' leaves SRC; keep skeletons and mappings inside SRC")
-            if not target.is_file():
-                raise UsageError(f"{label}: '{value}': no such file beside {SETTINGS_FILE}")
+            try:
+                check_path(target, key)
+            except (PathError, ReadLimitError) as exc:
+                beside = f" beside {SETTINGS_FILE}" if exc.detail == "no such file" else ""
+                raise UsageError(f"{label}: '{value}': {exc.detail}{beside}", option=key) from None
             if key == "skeleton":
                 skeleton = _check_skeleton(target, label)
             else:

@@ -22,11 +22,12 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import InputError, UsageError
-from ._text import ReadLimitError, check_size, read_file
+from ._text import FILE_KINDS, PathError, ReadLimitError, check_path, check_size, read_bounded, read_file
 
 __all__ = [
     "ReadOptions", "Format", "FORMATS", "MOTION_SUFFIXES", "ReadLimitError",
     "read_motion", "read_motion_bytes", "companion_skeletons", "find_skeleton", "format_for",
+    "FILE_KINDS", "PathError", "check_path", "read_bounded",
 ]
 
 
@@ -227,9 +228,10 @@ def read_motion(path, skeleton=None, options: ReadOptions | None = None):
     sk_bytes = sk_name = None
     if fmt.needs_skeleton:
         sk_path = Path(skeleton) if skeleton is not None else find_skeleton(path)
+        # Read first: a FIFO, a device or a missing path is named as such, not as a wrong suffix.
+        sk_bytes = read_file(sk_path, InputError, max_bytes=options.max_bytes, what="skeleton file")
         if sk_path.suffix.lower() != fmt.skeleton_suffix:
             raise UsageError(f"{sk_path.name}: a {fmt.suffix} motion needs a {fmt.skeleton_suffix} skeleton")
-        sk_bytes = read_file(sk_path, InputError, max_bytes=options.max_bytes, what="skeleton file")
         sk_name = str(sk_path)
     elif skeleton is not None:
         raise UsageError(f"--skeleton is for .amc files; {path.name} carries its own skeleton")

@@ -366,11 +366,11 @@ def load_mapping(path) -> UserMapping:
     import tomllib
 
     from ..errors import UsageError
-    from ._text import read_file  # regular files only: a FIFO given as --mapping must not block
+    from ._text import read_bounded  # regular files only: a FIFO given as a mapping must not block
 
     p = Path(path)
     try:
-        raw = read_file(p, MappingError, max_bytes=1 << 20, what="mapping file")
+        raw = read_bounded(p, "mapping", error=MappingError)
     except UsageError as exc:  # missing, or a FIFO, device or directory
         raise MappingError(p, None, f"cannot read mapping file: {str(exc).split(': ', 1)[-1]}") from None
     try:

@@ -7,12 +7,15 @@ checks it). Unknown tables or keys and bad values raise
 :class:`~kaihara_kf.errors.SceneError` naming the file and the key.
 
 ``load_scene("paper")`` reads ``scenes/paper.toml``; anything with a path
-separator or a ``.toml`` suffix is read as a path.
+separator or a ``.toml`` suffix is read as a path, and so is any other name that
+is not a preset but names something on disk (so a FIFO or a folder given by name
+is said to be one). Files are read through :func:`kaihara_kf.io.read_bounded`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -226,13 +229,18 @@ def load_scene(spec: str | Path) -> Scene:
     else:
         path = SCENES_DIR / f"{text}.toml"
         name = text
-        if not path.is_file():
+        if not path.is_file() and os.path.lexists(text):
+            path, name = Path(text), Path(text).stem  # no such preset, but a path by that name: read it
+        elif not path.is_file():
             raise SceneError(None, None, f"no scene named '{text}'; choose one of "
                              f"{', '.join(scene_names()) or '(none found)'} or give a path to a .toml file")
+    from ..errors import InputError
+    from ..io import PathError, read_bounded
+
     try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise SceneError(path, None, f"cannot read scene file ({exc.strerror or exc})") from None
+        raw = read_bounded(path, "scene")  # regular files only, a few kB: not /dev/zero, not a FIFO
+    except (PathError, InputError) as exc:
+        raise SceneError(path, None, f"cannot read scene file: {exc.detail}", option="scene") from None
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
