@@ -530,11 +530,11 @@ def test_cli_missing_landmark_exits_2(tmp_path):
 @pytest.mark.parametrize("chunk", [100, 50_000])
 def test_rows_in_small_chunks_give_the_same(cmu_bvh_dir, monkeypatch, chunk):
     """Chunk boundaries (100 bytes: shorter than a row) change neither values nor row lines."""
-    from kaihara_kf.io import bvh
+    from kaihara_kf.io import _bvh_motion
 
     raw = (cmu_bvh_dir / "02_01.bvh").read_bytes()  # CRLF
     ref, _ = parse(raw, "02_01.bvh")
-    monkeypatch.setattr(bvh, "_CHUNK_BYTES", chunk)
+    monkeypatch.setattr(_bvh_motion, "_CHUNK_BYTES", chunk)
     got, _ = parse(raw, "02_01.bvh")
     np.testing.assert_array_equal(got.values, ref.values)
     np.testing.assert_array_equal(got.row_lines, ref.row_lines)
