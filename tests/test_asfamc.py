@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -279,3 +281,55 @@ def test_bulk_parser_in_small_chunks_gives_the_same(cmu_dir, monkeypatch, chunk)
     with pytest.raises(ReadLimitError, match=rf"^16_15\.amc:{line}: frame 400: over the limit of 399 frames"):
         read_motion_bytes(data, "16_15.amc", skeleton=(cmu_dir / "16.asf").read_bytes(), skeleton_name="16.asf",
                           options=ReadOptions(max_frames=399))
+
+
+# --- what other ASF readers accept (issue 28) ---------------------------------------------
+
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
+
+
+def _sample(asf_text: str):
+    from kaihara_kf.io import read_motion_bytes
+
+    amc = (ASSETS / "sample_01.amc").read_bytes()
+    return read_motion_bytes(amc, "sample_01.amc", skeleton=asf_text.encode(), skeleton_name="sample.asf")
+
+
+def test_vendor_sections_and_keywords_are_ignored_with_one_warning():
+    text = (ASSETS / "sample.asf").read_text()
+    plain = _sample(text)
+    vendor = (text.replace(":root", ":skeleton_extras\n   marker_set full_body\n   hash 0xfe\n:root")
+                  .replace("   orientation 0 0 0", "   orientation 0 0 0\n   scale 1.0")
+                  .replace("     name lfemur", "     name lfemur\n     color 0.2 0.4 0.8\n     skinweight 1"))
+    clip = _sample(vendor)
+    lines = vendor.splitlines()
+    section_line = lines.index(":skeleton_extras") + 1
+    assert [w for w in clip.warnings if "sample.asf" in w] == [
+        f"sample.asf: line {section_line}: unknown section or keyword ':skeleton_extras', 'scale' in :root, "
+        "'color' in :bonedata, 'skinweight' in :bonedata ignored (4 lines), as other ASF readers do"]
+    assert plain.warnings == ()  # :version, :name, :documentation are quiet
+    np.testing.assert_array_equal(forward_kinematics(clip).positions, forward_kinematics(plain).positions)
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ("  length 0.45", "  lenght 0.45", r"unknown :units key 'lenght' \(a misspelled length\?\)"),
+    ("   position 0 0 0", "   postion 0 0 0", r"unknown :root field 'postion' \(a misspelled position\?\)"),
+    ("     axis 0 0 8  XYZ\n    dof rx ry rz", "     axsi 0 0 8  XYZ\n    dof rx ry rz",
+     r"unknown bone field 'axsi' \(a misspelled axis\?\)"),
+    ("    dof rx ry rz", "    dfo rx ry rz", r"unknown bone field 'dfo' \(a misspelled dof\?\)"),
+    ("     direction 0.139173 -0.990268 0", "     direction 0.139173 -0.990268 0\n     0.5 0.5",
+     r"unknown bone field '0\.5'"),
+])
+def test_typos_of_asf_keywords_are_still_errors(old, new, message):
+    text = (ASSETS / "sample.asf").read_text()
+    assert old in text
+    bad = text.replace(old, new, 1)
+    line = bad.splitlines().index(next(l for l in bad.splitlines() if l not in text.splitlines())) + 1
+    with pytest.raises(AsfError, match=rf"^sample\.asf:{line}: {message}"):
+        _sample(bad)
+
+
+def test_a_vendor_field_does_not_hide_a_missing_one():
+    text = (ASSETS / "sample.asf").read_text().replace("     length 7.26378", "     size 7.26378", 1)
+    with pytest.raises(AsfError, match=r"bone 'lfemur' has no length"):
+        _sample(text)

@@ -21,10 +21,10 @@ lines starting with anything but a word (a stray number row, punctuation).
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 
 from ..errors import BvhError
+from ._text import WORD, misspelled, numbers
 
 __all__ = ["Hierarchy", "parse_hierarchy"]
 
@@ -32,49 +32,16 @@ _CHANNEL_TOKENS = {
     "xposition": "tx", "yposition": "ty", "zposition": "tz",
     "xrotation": "rx", "yrotation": "ry", "zrotation": "rz",
 }
-#: A first word that may be a vendor keyword (ignored with a warning); anything else
-#: (a number, punctuation, ``Frames:`` without MOTION) stays an error.
-_WORD = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-
-
-def _numbers(args) -> bool:
-    try:
-        [float(a) for a in args]
-    except ValueError:
-        return False
-    return True
-
-
 #: keyword -> whether a line's arguments have its shape: a misspelled keyword with the
 #: keyword's arguments ("OFSET 0 -40 0") is a typo to refuse, not a vendor line to skip
 #: (Kinect's "ROT x y z w" is one letter from ROOT, but ROOT takes a name, not 4 numbers).
 _SHAPES = {
-    "OFFSET": lambda args: len(args) == 3 and _numbers(args),
+    "OFFSET": lambda args: len(args) == 3 and numbers(args),
     "CHANNELS": lambda args: bool(args) and args[0].isdigit(),
-    "ROOT": lambda args: len(args) >= 1 and not _numbers(args),
-    "JOINT": lambda args: len(args) >= 1 and not _numbers(args),
+    "ROOT": lambda args: len(args) >= 1 and not numbers(args),
+    "JOINT": lambda args: len(args) >= 1 and not numbers(args),
     "MOTION": lambda args: not args,
 }
-
-
-def _edits(a: str, b: str) -> int:
-    """Edit distance of two short words, a swap of neighbours counting one (JIONT, JOINT)."""
-    d = [[i + j if i * j == 0 else 0 for j in range(len(b) + 1)] for i in range(len(a) + 1)]
-    for i in range(1, len(a) + 1):
-        for j in range(1, len(b) + 1):
-            d[i][j] = min(d[i - 1][j] + 1, d[i][j - 1] + 1, d[i - 1][j - 1] + (a[i - 1] != b[j - 1]))
-            if i > 1 and j > 1 and a[i - 1] == b[j - 2] and a[i - 2] == b[j - 1]:
-                d[i][j] = min(d[i][j], d[i - 2][j - 2] + 1)
-    return d[-1][-1]
-
-
-def _misspelled(word: str, args) -> str | None:
-    """The keyword ``word args`` is a typo of, or None."""
-    up = word.upper()[:16]
-    for keyword, shape in _SHAPES.items():
-        if _edits(up, keyword) <= (2 if len(keyword) >= 6 else 1) and shape(args):
-            return keyword
-    return None
 
 
 @dataclass
@@ -230,9 +197,9 @@ class _Parser:
 
     def other(self, tokens, text, line):
         word = tokens[0]
-        if not _WORD.match(word):
+        if not WORD.match(word):
             self.fail(line, f"unexpected {word[:40]!r} in HIERARCHY")
-        typo = _misspelled(word, tokens[1:])
+        typo = misspelled(word, tokens[1:], _SHAPES)
         if typo is not None:
             self.fail(line, f"unexpected {word[:40]!r} in HIERARCHY (a misspelled {typo}?)")
         seen = self.unknown.setdefault(word.upper(), [line, word[:40], 0])

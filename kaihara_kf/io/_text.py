@@ -19,6 +19,7 @@ skeleton and its motion.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import stat
@@ -27,7 +28,7 @@ from pathlib import Path
 
 from ..errors import InputError, UsageError
 
-__all__ = ["MAX_LENGTH_M", "MAX_ANGLE_DEG", "ReadLimitError", "PathError", "FileKind", "FILE_KINDS", "check_path",
+__all__ = ["WORD", "numbers", "misspelled", "parse_number", "MAX_LENGTH_M", "MAX_ANGLE_DEG", "ReadLimitError", "PathError", "FileKind", "FILE_KINDS", "check_path",
            "read_bounded", "read_file", "file_kind", "decode_text", "decode_line", "normalise_newlines",
            "check_size", "check_text", "strip_bom"]
 
@@ -240,3 +241,56 @@ def decode_text(name, data: bytes, error, kind: str) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError:
         return "".join(decode_line(line) for line in data.splitlines(keepends=True))
+
+
+# --- keywords: vendor lines and typos --------------------------------------------------
+
+#: A first word that may be a vendor keyword (ignored with a warning by the lenient
+#: readers); anything else (a number, punctuation, ``Frames:``) stays an error.
+WORD = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def numbers(args) -> bool:
+    """Whether every token of ``args`` is a number (``inf`` included)."""
+    try:
+        [float(a) for a in args]
+    except ValueError:
+        return False
+    return True
+
+
+def _edits(a: str, b: str) -> int:
+    """Edit distance of two short words, a swap of neighbours counting one (JIONT, JOINT)."""
+    d = [[i + j if i * j == 0 else 0 for j in range(len(b) + 1)] for i in range(len(a) + 1)]
+    for i in range(1, len(a) + 1):
+        for j in range(1, len(b) + 1):
+            d[i][j] = min(d[i - 1][j] + 1, d[i][j - 1] + 1, d[i - 1][j - 1] + (a[i - 1] != b[j - 1]))
+            if i > 1 and j > 1 and a[i - 1] == b[j - 2] and a[i - 2] == b[j - 1]:
+                d[i][j] = min(d[i][j], d[i - 2][j - 2] + 1)
+    return d[-1][-1]
+
+
+def misspelled(word: str, args, shapes) -> str | None:
+    """The keyword of ``shapes`` that ``word args`` is a typo of, or None.
+
+    ``shapes``: keyword (upper case) -> whether a line's arguments fit it. A typo is
+    a word one edit from the keyword (two for keywords of 6 letters or more) whose
+    arguments fit it: ``OFSET 0 -40 0`` is OFFSET misspelled, Kinect's ``ROT x y z w``
+    is one letter from ROOT but ROOT takes a name, not four numbers.
+    """
+    up = word.upper()[:16]
+    for keyword, fits in shapes.items():
+        if up != keyword and _edits(up, keyword) <= (2 if len(keyword) >= 6 else 1) and fits(args):
+            return keyword
+    return None
+
+
+def parse_number(token: str, path, line, what: str, error) -> float:
+    """``float(token)``, finite, else ``error`` naming the line."""
+    try:
+        value = float(token)
+    except ValueError:
+        raise error(path, line, f"{what}: '{token}' is not a number") from None
+    if not math.isfinite(value):
+        raise error(path, line, f"{what}: value '{token}' is not finite")
+    return value

@@ -1,10 +1,8 @@
-"""Acclaim skeleton (.asf) and motion (.amc) reader.
+"""Acclaim motion (.amc) reader, and the format-table entry for ASF/AMC.
 
-Accepts any conforming file, not only CMU's usual layout: ``:units`` (length
-unit, deg/rad), each bone's ``axis`` with its order token, ``dof`` lists in any
-order and subset (``rx ry rz tx ty tz l``), the root's ``order``/``axis``/
-``position``/``orientation``, limits with spaces or ``inf``, ``#`` comments,
-commas and parentheses as white space, CRLF or LF, bones with no dof.
+The skeleton is read by :mod:`kaihara_kf.io.asf` (re-exported here: ``read_asf``,
+``parse_asf``); any conforming motion reads, with ``:DEGREES``/``:RADIANS``
+headers, bones in any order, bones absent from some frames (held, with a warning).
 
 Readers take bytes (:func:`parse_asf`, :func:`parse_amc`, :func:`read_bytes`);
 any byte is accepted in comments and names, a UTF-8 BOM is dropped, and CRLF,
@@ -22,363 +20,23 @@ pass at the first frame over the limit.
 from __future__ import annotations
 
 import io as _io
-import re
-from dataclasses import dataclass
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import AmcError, AsfError, UsageError
+from ..errors import AmcError, UsageError
 from ..model import Clip, Skeleton
-from ..options import METRES_PER_UNIT_RANGE
-from ..rotations import euler_to_matrix, normalise_order
-from ._text import (MAX_ANGLE_DEG, MAX_LENGTH_M, ReadLimitError, check_text, decode_line, decode_text,
-                    normalise_newlines, read_file)
-from .mapping import landmarks_for_asf, load_mapping
+from ._text import (MAX_ANGLE_DEG, MAX_LENGTH_M, ReadLimitError, check_text, decode_line, normalise_newlines,
+                    parse_number, read_file)
+from .asf import parse_asf, read_asf
+from .mapping import load_mapping
 
 __all__ = ["read", "read_bytes", "read_asf", "read_amc", "parse_asf", "parse_amc",
            "find_skeleton", "skeleton_candidates", "DEFAULT_FPS"]
 
 #: CMU captures at 120 Hz; AMC files carry no rate.
 DEFAULT_FPS = 120.0
-
-_DOF_TOKENS = ("rx", "ry", "rz", "tx", "ty", "tz", "l")
-_INCH_M = 0.0254
-
-
-# --- text helpers ---------------------------------------------------------------
-
-def _float(token: str, path, line, what: str, error) -> float:
-    try:
-        value = float(token)
-    except ValueError:
-        raise error(path, line, f"{what}: '{token}' is not a number") from None
-    if not np.isfinite(value):
-        raise error(path, line, f"{what}: value '{token}' is not finite")
-    return value
-
-
-# --- ASF --------------------------------------------------------------------------
-
-@dataclass
-class _Bone:
-    name: str
-    line: int
-    direction: tuple = (0.0, 0.0, 0.0)
-    length: float = 0.0
-    axis: tuple = (0.0, 0.0, 0.0)
-    axis_order: str = "XYZ"
-    dof: tuple = ()
-    has_direction: bool = False
-    has_length: bool = False
-    length_line: int = 0
-
-
-def _asf_lines(text: str):
-    """Yield (line_number, tokens) with comments, commas and parentheses removed."""
-    # Only CR and LF end lines: str.splitlines would also split at a Latin-1 0x85 (NEL).
-    for number, raw in enumerate(text.replace("\r\n", "\n").replace("\r", "\n").split("\n"), start=1):
-        body = raw.split("#", 1)[0].replace(",", " ").replace("(", " ").replace(")", " ")
-        tokens = body.split()
-        if tokens:
-            yield number, tokens
-
-
-def read_asf(path, mapping=None) -> Skeleton:
-    """Read an Acclaim skeleton file into a :class:`Skeleton` (convention ``'asf'``).
-
-    ``mapping``: a :class:`~kaihara_kf.io.mapping.UserMapping` (``--mapping``) over
-    the CMU bone names and the structural resolver.
-    """
-    return parse_asf(read_file(path, AsfError, what="skeleton file"), str(path), mapping=mapping)
-
-
-def parse_asf(data: bytes, name: str = "<asf>", mapping=None) -> Skeleton:
-    """Parse Acclaim skeleton bytes; ``name`` is the file name errors and ``source`` carry."""
-    path = name
-    text = decode_text(path, data, AsfError, "ASF")
-    length_unit, angle_scale = 1.0, np.pi / 180.0
-    root_order, root_axis = ("tx", "ty", "tz", "rx", "ry", "rz"), "XYZ"
-    root_position, root_orientation = np.zeros(3), np.zeros(3)
-    bones: dict[str, _Bone] = {}
-    children: dict[str, list[str]] = {}
-    child_line: dict[str, int] = {}
-    section = None
-    bone: _Bone | None = None
-    last_key = None
-    seen_keywords: set[str] = set()
-    first_line = None
-
-    for number, tokens in _asf_lines(text):
-        head = tokens[0]
-        if first_line is None:
-            first_line = number
-            if not head.startswith(":"):
-                raise AsfError(path, number, f"not an ASF skeleton: expected a ':' keyword such as ':version', got '{head[:40]}'")
-        if head.startswith(":"):
-            if bone is not None:
-                raise AsfError(path, number, f"bone '{bone.name}' has no 'end' before {head}")
-            section = head.lower()
-            seen_keywords.add(section)
-            last_key = None
-            rest = tokens[1:]
-            if section == ":units" and rest:
-                tokens = rest  # tolerate ':units length 0.45' on one line
-                head = tokens[0]
-            else:
-                continue
-        if section == ":units":
-            key = head.lower()
-            if len(tokens) < 2:
-                raise AsfError(path, number, f":units '{head}' needs a value")
-            if key == "length":
-                length_unit = _float(tokens[1], path, number, ":units length", AsfError)
-                lo, hi = (_INCH_M / m for m in reversed(METRES_PER_UNIT_RANGE))
-                if not lo <= length_unit <= hi:
-                    raise AsfError(path, number, f":units length must be from {lo:g} to {hi:g} "
-                                                 f"(units per inch), got {tokens[1]}")
-            elif key == "angle":
-                unit = tokens[1].lower()
-                if unit in ("deg", "degree", "degrees"):
-                    angle_scale = np.pi / 180.0
-                elif unit in ("rad", "radian", "radians"):
-                    angle_scale = 1.0
-                else:
-                    raise AsfError(path, number, f":units angle must be 'deg' or 'rad', got '{tokens[1]}'")
-            # mass and vendor units do not affect positions
-        elif section == ":root":
-            key = head.lower()
-            if key == "order":
-                order = tuple(t.lower() for t in tokens[1:])
-                bad = [t for t in order if t not in ("tx", "ty", "tz", "rx", "ry", "rz")]
-                if bad or len(set(order)) != len(order):
-                    raise AsfError(path, number, f"root order has unknown or repeated tokens: {' '.join(tokens[1:])}")
-                root_order = order
-            elif key == "axis":
-                if len(tokens) != 2:
-                    raise AsfError(path, number, "root axis needs one order token such as XYZ")
-                try:
-                    root_axis = normalise_order(tokens[1])
-                except ValueError:
-                    raise AsfError(path, number, f"unknown rotation order '{tokens[1]}' (use e.g. XYZ)") from None
-                if len(root_axis) != 3:
-                    raise AsfError(path, number, f"root axis order '{tokens[1]}' must name all three axes")
-            elif key in ("position", "orientation"):
-                if len(tokens) != 4:
-                    raise AsfError(path, number, f"root {key} expects 3 values, got {len(tokens) - 1}")
-                vec = np.array([_float(t, path, number, f"root {key}", AsfError) for t in tokens[1:]])
-                if key == "position":
-                    root_position = vec
-                else:
-                    root_orientation = vec
-            else:
-                raise AsfError(path, number, f"unknown :root field '{head}'")
-        elif section == ":bonedata":
-            key = head.lower()
-            if key == "begin":
-                bone = _Bone(name="", line=number)
-                continue
-            if bone is None:
-                raise AsfError(path, number, f"'{head}' outside a begin/end bone block")
-            if key == "end":
-                if not bone.name:
-                    raise AsfError(path, bone.line, "bone block has no name")
-                if not bone.has_direction or not bone.has_length:
-                    missing = "direction" if not bone.has_direction else "length"
-                    raise AsfError(path, bone.line, f"bone '{bone.name}' has no {missing}")
-                if bone.name in bones or bone.name == "root":
-                    raise AsfError(path, bone.line, f"bone '{bone.name}' is defined twice")
-                bones[bone.name] = bone
-                bone = None
-                continue
-            if key == "id":
-                pass
-            elif key == "name":
-                if len(tokens) != 2:
-                    raise AsfError(path, number, "bone name must be one word")
-                bone.name = tokens[1]
-            elif key == "direction":
-                if len(tokens) != 4:
-                    raise AsfError(path, number, f"direction expects 3 values, got {len(tokens) - 1}")
-                bone.direction = tuple(_float(t, path, number, "direction", AsfError) for t in tokens[1:])
-                bone.has_direction = True
-            elif key == "length":
-                if len(tokens) != 2:
-                    raise AsfError(path, number, f"length expects 1 value, got {len(tokens) - 1}")
-                bone.length = _float(tokens[1], path, number, "length", AsfError)
-                if bone.length < 0:
-                    raise AsfError(path, number, f"length must not be negative, got {tokens[1]}")
-                bone.has_length = True
-                bone.length_line = number
-            elif key == "axis":
-                if len(tokens) != 5:
-                    raise AsfError(path, number, "axis expects 3 angles and an order token, e.g. 'axis 0 0 20 XYZ'")
-                bone.axis = tuple(_float(t, path, number, "axis", AsfError) for t in tokens[1:4])
-                if max(map(abs, bone.axis)) * angle_scale > MAX_ANGLE_DEG * np.pi / 180.0:
-                    raise AsfError(path, number, f"axis angle over {MAX_ANGLE_DEG:g} degrees; the file is corrupt")
-                try:
-                    bone.axis_order = normalise_order(tokens[4])
-                except ValueError:
-                    raise AsfError(path, number, f"unknown rotation order '{tokens[4]}' (use e.g. XYZ)") from None
-                if len(bone.axis_order) != 3:
-                    raise AsfError(path, number, f"axis order '{tokens[4]}' must name all three axes")
-            elif key == "dof":
-                dof = tuple(t.lower() for t in tokens[1:])
-                bad = [t for t in dof if t not in _DOF_TOKENS]
-                if bad:
-                    raise AsfError(path, number, f"unknown dof '{bad[0]}' (expected rx ry rz tx ty tz l)")
-                if len(set(dof)) != len(dof):
-                    raise AsfError(path, number, "dof lists a channel twice")
-                bone.dof = dof
-            elif key == "limits":
-                last_key = "limits"
-                _check_limits(tokens[1:], path, number)
-            elif key in ("bodymass", "cofmass"):
-                pass
-            elif last_key == "limits" and _looks_like_limit(tokens):
-                _check_limits(tokens, path, number)  # continuation lines of limits
-            else:
-                raise AsfError(path, number, f"unknown bone field '{head}'")
-            if key != "limits" and not (last_key == "limits" and _looks_like_limit(tokens)):
-                last_key = key
-        elif section == ":hierarchy":
-            key = head.lower()
-            if key in ("begin", "end"):
-                continue
-            parent = head
-            for child in tokens[1:]:
-                if child in child_line:
-                    raise AsfError(path, number, f"bone '{child}' has two parents in :hierarchy")
-                child_line[child] = number
-                children.setdefault(parent, []).append(child)
-                if parent != "root" and parent not in bones:
-                    raise AsfError(path, number, f":hierarchy names unknown bone '{parent}'")
-                if child not in bones:
-                    raise AsfError(path, number, f":hierarchy names unknown bone '{child}'")
-        # :version, :name, :documentation, :skin and vendor sections are ignored
-
-    if bone is not None:
-        raise AsfError(path, bone.line, f"file ends inside bone '{bone.name or '?'}' (truncated?)")
-    if ":bonedata" not in seen_keywords:
-        raise AsfError(path, None, "no :bonedata section")
-    if ":hierarchy" not in seen_keywords or not children:
-        raise AsfError(path, None, "no :hierarchy section (truncated?)")
-    if "root" not in children:
-        raise AsfError(path, None, ":hierarchy does not start at 'root'")
-    to_m = _INCH_M / length_unit
-    for b in bones.values():
-        if b.length * to_m > MAX_LENGTH_M:
-            raise AsfError(path, b.length_line, f"bone '{b.name}': length {b.length:g} is "
-                                                f"{b.length * to_m:.3g} m; the file is corrupt or its :units wrong")
-    if np.abs(root_position).max() * to_m > MAX_LENGTH_M:
-        raise AsfError(path, None, f"root position {' '.join(f'{v:g}' for v in root_position)} is over "
-                                   f"{MAX_LENGTH_M:g} m from the origin; the file is corrupt")
-    return _build_skeleton(path, bones, children, child_line, length_unit, angle_scale,
-                           root_order, root_axis, root_position, root_orientation, mapping)
-
-
-_LIMIT_RE = re.compile(r"^[-+]?(inf|infinity|\d|\.\d)", re.I)
-
-
-def _looks_like_limit(tokens) -> bool:
-    return all(_LIMIT_RE.match(t) for t in tokens)
-
-
-def _check_limits(tokens, path, number) -> None:
-    for t in tokens:
-        try:
-            float(t)  # limits may be inf / -inf; they are not enforced on motion
-        except ValueError:
-            raise AsfError(path, number, f"limits: '{t}' is not a number") from None
-
-
-def _unreachable(path, bones, children, child_line, orphans):
-    """Why bones are not reached from root: a parent cycle, or no parent at all."""
-    parent_of = {child: parent for parent, kids in children.items() for child in kids}
-    name = orphans[0]
-    chain = [name]
-    while name in parent_of:
-        name = parent_of[name]
-        if name in chain:
-            loop = chain[chain.index(name):] + [name]
-            shown = " -> ".join(reversed(loop[-8:]))
-            return AsfError(path, child_line.get(loop[0]),
-                            f":hierarchy has a cycle ({shown}): these bones never reach root; "
-                            f"each bone needs one chain of parents up to root")
-        chain.append(name)
-    more = f" (and {len(orphans) - 1} more)" if len(orphans) > 1 else ""
-    return AsfError(path, bones[orphans[0]].line, f"bone '{orphans[0]}'{more} is not in the :hierarchy")
-
-
-def _build_skeleton(path, bones, children, child_line, length_unit, angle_scale,
-                    root_order, root_axis, root_position, root_orientation, mapping=None) -> Skeleton:
-    order: list[str] = []
-    parent_of: dict[str, str] = {}
-    stack = ["root"]
-    visited = set()
-    while stack:  # depth-first, in :hierarchy order (matches CMU tools' point order)
-        name = stack.pop()
-        if name in visited:
-            raise AsfError(path, None, f":hierarchy has a cycle through '{name}'")
-        visited.add(name)
-        order.append(name)
-        for child in reversed(children.get(name, [])):
-            parent_of[child] = name
-            stack.append(child)
-    orphans = [b for b in bones if b not in visited]
-    if orphans:
-        raise _unreachable(path, bones, children, child_line, orphans)
-
-    index = {name: i for i, name in enumerate(order)}
-    n = len(order)
-    parents = np.full(n, -1, dtype=np.int64)
-    offsets = np.zeros((n, 3))
-    axis_angles = np.zeros((n, 3))
-    axis_orders = [root_axis]
-    channels = [root_order]
-    axis_angles[0] = root_orientation
-    for i, name in enumerate(order[1:], start=1):
-        b = bones[name]
-        parents[i] = index[parent_of[name]]
-        direction = np.asarray(b.direction, dtype=np.float64)
-        scale = np.abs(direction).max()  # divided out first: squaring 1e300 (or 1e-320) would not survive
-        if scale == 0 and b.length > 0:
-            raise AsfError(path, b.line, f"bone '{name}' has a zero direction")
-        if scale > 0:
-            direction = direction / scale
-            direction /= np.linalg.norm(direction)
-        offsets[i] = direction * b.length
-        axis_angles[i] = b.axis
-        axis_orders.append(b.axis_order)
-        channels.append(b.dof)
-    axes = np.empty((n, 3, 3))
-    for order_token in set(axis_orders):
-        rows = [i for i, o in enumerate(axis_orders) if o == order_token]
-        axes[rows] = euler_to_matrix(axis_angles[rows] * angle_scale, order_token)
-
-    # Landmarks through the one mapping path (CMU bone names, else the tree's shape,
-    # under a --mapping file when given); rest = bone ends with every rotation zero.
-    rest = np.zeros((n, 3))
-    rest[0] = root_position
-    for i in range(1, n):
-        rest[i] = rest[parents[i]] + offsets[i]
-    result = landmarks_for_asf(tuple(order), parents, rest, user=mapping, source=str(path))
-    landmarks = result.landmarks
-    return Skeleton(
-        names=tuple(order),
-        parents=parents,
-        offsets=offsets,
-        axes=axes,
-        channels=tuple(channels),
-        convention="asf",
-        length_to_metres=_INCH_M / length_unit,
-        angle_to_radians=float(angle_scale),
-        up="y",
-        root_offset=np.asarray(root_position, dtype=np.float64),
-        landmarks=landmarks,
-        source=str(path),
-        body=result.body,
-    )
 
 
 # --- AMC --------------------------------------------------------------------------
@@ -723,7 +381,7 @@ def _amc_slow(name, data: bytes, start: int, line_offset: int, bone_cols: dict, 
                 raise AmcError(name, number, f"bone '{head}' has no dof in {asf_name} but has {len(tokens) - 1} values here")
             raise AmcError(name, number, f"bone '{head}' expects {len(cols)} value{'s' if len(cols) != 1 else ''}, got {len(tokens) - 1}")
         for col, token in zip(cols, tokens[1:]):
-            value = _float(token, name, number, f"bone '{head}'", AmcError)
+            value = parse_number(token, name, number, f"bone '{head}'", AmcError)
             if limits is not None and not abs(value) <= limits[col]:
                 channel = channel_names[col]
                 raise _out_of_range(name, number, head, channel, token, value, _limit_text(channel))
@@ -769,8 +427,10 @@ def read_bytes(data: bytes, name: str, skeleton: bytes | None, skeleton_name: st
     if skeleton is None:
         raise UsageError(f"{_base(name)}: an .amc motion needs its .asf skeleton; none was given")
     mapping = load_mapping(options.mapping) if options.mapping else None
-    sk = parse_asf(skeleton, skeleton_name or "<asf>", mapping=mapping)
-    return parse_amc(data, name, sk, fps=options.fps, max_frames=options.max_frames)
+    notes: list[str] = []
+    sk = parse_asf(skeleton, skeleton_name or "<asf>", mapping=mapping, warnings=notes)
+    clip = parse_amc(data, name, sk, fps=options.fps, max_frames=options.max_frames)
+    return replace(clip, warnings=(*notes, *clip.warnings)) if notes else clip
 
 
 def skeleton_candidates(motion) -> list[Path]:
