@@ -4,7 +4,7 @@ The name families in :mod:`kaihara_kf.io.mapping` recognise a few naming
 conventions; this module finds the landmarks of *any* humanoid tree without
 looking at what its joints are called (names only break the left/right tie).
 
-How (all in :func:`resolve_rig`)
+How (:func:`resolve_rig`; the parts are in :mod:`kaihara_kf.io._limbs`)
 --------------------------------
 1. **Limb pairs.** A *big branch* of a point is a child subtree whose longest
    path is at least a fifth of the tree's longest leaf-to-leaf path (legs, arms,
@@ -55,10 +55,11 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import MappingError
 from ..model import LANDMARKS
+from ._limbs import (Limb, Tree, arm_points, choose_pairs, fail, find_pairs, head_path, leg_points, unit,
+                     upright_score)
 
-__all__ = ["RigResult", "resolve_rig", "body_mask", "side_of_names"]
+__all__ = ["RigResult", "resolve_rig", "body_mask", "side_of_names", "NOT_UPRIGHT"]
 
 
 @dataclass(frozen=True)
@@ -80,82 +81,6 @@ class RigResult:
     chains: dict = field(default_factory=dict)
     sides: str = "names"
     pose: str = "rest"
-
-
-class _Tree:
-    def __init__(self, names, parents, lengths):
-        self.names = tuple(names)
-        self.parents = np.asarray(parents, dtype=np.int64)
-        n = len(self.names)
-        self.children: list[list[int]] = [[] for _ in range(n)]
-        for i, p in enumerate(self.parents):
-            if p >= 0:
-                self.children[int(p)].append(i)
-        self.seg = np.asarray(lengths, dtype=np.float64)
-        # Longest path down to a leaf, and the child it goes through (first wins ties).
-        self.down = np.zeros(n)
-        self.best = np.full(n, -1, dtype=np.int64)
-        self.size = np.ones(n, dtype=np.int64)
-        for i in self._postorder():
-            for c in self.children[i]:
-                reach = self.seg[c] + self.down[c]
-                if self.best[i] < 0 or reach > self.down[i] + 1e-12:
-                    self.down[i], self.best[i] = reach, c
-                self.size[i] += self.size[c]
-        self.depth = np.zeros(n, dtype=np.int64)
-        for i in range(n):
-            p = self.parents[i]
-            self.depth[i] = self.depth[p] + 1 if p >= 0 else 0
-
-    def _postorder(self) -> list[int]:
-        order, stack = [], [i for i in range(len(self.names)) if self.parents[i] < 0]
-        while stack:
-            i = stack.pop()
-            order.append(i)
-            stack.extend(self.children[i])
-        return order[::-1]
-
-    def reach(self, c: int) -> float:
-        return float(self.seg[c] + self.down[c])
-
-    def main_path(self, start: int) -> list[int]:
-        path = [start]
-        while self.best[path[-1]] >= 0:
-            path.append(int(self.best[path[-1]]))
-        return path
-
-    def subtree(self, i: int) -> list[int]:
-        """``i`` and every point below it."""
-        out, stack = [], [i]
-        while stack:
-            j = stack.pop()
-            out.append(j)
-            stack.extend(self.children[j])
-        return out
-
-    def ancestors(self, i: int) -> list[int]:
-        """``i`` and every point above it, up to the file's root."""
-        out = [i]
-        while self.parents[out[-1]] >= 0:
-            out.append(int(self.parents[out[-1]]))
-        return out
-
-    def inside(self, i: int, top: int) -> bool:
-        return top in self.ancestors(i)
-
-    def lca(self, a: int, b: int) -> int:
-        up = set(self.ancestors(a))
-        for x in self.ancestors(b):
-            if x in up:
-                return x
-        return 0
-
-    def diameter(self) -> float:
-        best = 0.0
-        for i in range(len(self.names)):
-            r = sorted((self.reach(c) for c in self.children[i]), reverse=True)
-            best = max(best, sum(r[:2]))
-        return best
 
 
 # --- left / right from names ----------------------------------------------------
@@ -202,188 +127,6 @@ def side_of_names(names_a: Sequence[str], names_b: Sequence[str]) -> int:
     return int(np.sign(vote))
 
 
-# --- the resolver ------------------------------------------------------------------
-
-@dataclass
-class _Limb:
-    start: int              # first point of the branch (a child of the junction)
-    path: list              # junction excluded, down to a tip
-    junction: int
-
-
-def _unit(v):
-    n = float(np.linalg.norm(v))
-    return v / n if n > 1e-12 else np.zeros_like(v)
-
-
-def _fail(detail: str):
-    raise MappingError(None, None, f"could not find the body's landmarks from the skeleton: {detail}; "
-                                   f"give a mapping file with --mapping (see examples/mapping.example.toml)")
-
-
-def _find_pairs(tree: _Tree, tau: float):
-    """Pairs of *limbs* (big branches with no fork of two big branches inside) of about
-    equal length that hang off one point: (junction, a, b, similarity)."""
-    n_points = len(tree.names)
-    big = [[c for c in tree.children[n] if tree.reach(c) >= tau] for n in range(n_points)]
-    forks = np.zeros(n_points, dtype=bool)  # the subtree holds a point with two big branches
-    for n in tree._postorder():
-        forks[n] = len(big[n]) >= 2 or any(forks[c] for c in tree.children[n])
-    pairs = []
-    for n in range(n_points):
-        limbs = [c for c in big[n] if not forks[c]]
-        for ia in range(len(limbs)):
-            for ib in range(ia + 1, len(limbs)):
-                a, b = limbs[ia], limbs[ib]
-                la, lb = tree.reach(a), tree.reach(b)
-                sim = min(la, lb) / max(la, lb)
-                if sim >= 0.85:
-                    pairs.append((n, a, b, sim))
-    return pairs
-
-
-def _choose_pairs(tree: _Tree, pairs):
-    if not pairs:
-        _fail("no two limbs of about equal length branch off one joint (expected a pair of legs and a pair of arms)")
-    # Legs: the pair nearest the file's root; at equal depth the longer one.
-    order = sorted(pairs, key=lambda p: (tree.depth[p[0]], -(tree.reach(p[1]) + tree.reach(p[2])), -p[3]))
-    legs = order[0]
-    arms = None
-    for p in sorted(order[1:], key=lambda p: -p[3]):
-        if {p[1], p[2]} & {legs[1], legs[2]}:
-            continue
-        if any(tree.inside(p[0], s) for s in (legs[1], legs[2])):
-            continue  # a pair inside a leg (toes) is no arm pair
-        arms = p
-        break
-    if arms is None:
-        _fail("found one pair of limbs but no second pair (legs and arms)")
-    return legs, arms
-
-
-def _upright_score(pose, root, j_arms, ankles) -> float:
-    spine = _unit(pose[j_arms] - pose[root])
-    if not spine.any():
-        return -1.0
-    cos = [float(_unit(pose[a] - pose[root]) @ spine) for a in ankles]
-    return -max(cos)
-
-
-def _leg(tree: _Tree, limb: _Limb, pose, eps, name):
-    path = limb.path
-    j = limb.junction
-    hip = next((p for p in path if np.linalg.norm(pose[p] - pose[j]) > eps), None)
-    if hip is None:
-        _fail(f"leg chain from '{name}' has no length")
-    k = path.index(hip)
-    reduced = [hip] + [p for p in path[k + 1:] if tree.seg[p] > eps]
-    if len(reduced) < 3:
-        _fail(f"leg chain from '{name}' has fewer than two bones below the hip (thigh and shin)")
-    sums = [tree.seg[reduced[i + 1]] + tree.seg[reduced[i + 2]] for i in range(len(reduced) - 2)]
-    i = int(np.argmax(sums))
-    ankle = reduced[i + 2]
-    after = reduced[i + 3:]
-    notes = []
-    if after:
-        foot = after[0]
-    else:
-        foot = ankle
-        notes.append("no foot bone past the ankle: {s}foot = {s}toes = the ankle")
-    toes = path[-1]
-    if after and toes == foot:
-        notes.append("no toe joint: {s}toes = {s}foot")
-    return {"hip": hip, "ankle": ankle, "foot": foot, "toes": toes}, notes
-
-
-def _arm(tree: _Tree, limb: _Limb, pose, eps, name):
-    path = limb.path
-    j = limb.junction
-    reduced = [j] + [p for p in path if tree.seg[p] > eps]
-    if len(reduced) < 3:
-        _fail(f"arm chain from '{name}' has fewer than two bones")
-    # Upper arm + forearm: the longest pair of consecutive bones after the first
-    # (the first leaves the spine: a clavicle, or the offset out to the shoulder).
-    if len(reduced) >= 4:
-        k = max(range(2, len(reduced) - 1),
-                key=lambda m: (tree.seg[reduced[m]] + tree.seg[reduced[m + 1]], -m))
-    else:
-        k = len(reduced) - 1
-    shoulder, elbow = reduced[k - 1], reduced[k]
-    notes = []
-    if k + 1 < len(reduced):
-        wrist = reduced[k + 1]
-    else:
-        wrist = elbow
-        notes.append("no forearm: {s}hand = the elbow or beyond")
-    # Past the wrist the longest path is not always the hand: a prop, weapon bone or
-    # finger stub hung at the knuckles can outreach the finger tip.  Follow instead,
-    # at each fork, the branch reaching farthest along the forearm (elbow -> wrist),
-    # as the fingers continue it; the longest path decides only where that is unclear.
-    hand_path = _along(tree, wrist, _unit(pose[wrist] - pose[elbow]), pose, eps)
-    if not hand_path:
-        hand_path = path[path.index(wrist) + 1:]
-    if hand_path:
-        dist = np.cumsum([tree.seg[p] for p in hand_path])
-        if dist[-1] > eps:
-            cand = [(abs(d - 0.5 * dist[-1]), m) for m, d in enumerate(dist) if d > eps]
-            hand = hand_path[min(cand)[1]]
-        else:
-            hand = hand_path[-1]  # a zero-length end site: the readers warn about those
-    else:
-        hand = wrist
-        notes.append("no hand past the wrist: {s}hand = the wrist")
-    clav_start = reduced[k - 2] if k >= 2 else j
-    chain = path[:path.index(wrist) + 1] + hand_path
-    return {"shoulder": shoulder, "elbow": elbow, "wrist": wrist, "hand": hand, "clav_start": clav_start,
-            "chain": chain}, notes
-
-
-def _along(tree: _Tree, start: int, direction, pose, eps) -> list:
-    """Points after ``start``, at each fork taking the child whose subtree reaches
-    farthest along ``direction`` (ties within ``eps``: the longer branch)."""
-    if not direction.any():
-        return []
-    path, node = [], start
-    while tree.children[node]:
-        kids = tree.children[node]
-        if len(kids) == 1:
-            c = kids[0]
-        else:
-            ahead = [max(float((pose[d] - pose[node]) @ direction) for d in tree.subtree(k)) for k in kids]
-            top = max(ahead)
-            near = [k for k, a in zip(kids, ahead) if a >= top - eps]
-            c = max(near, key=lambda k: (tree.reach(k), -k))
-        path.append(c)
-        node = c
-    return path
-
-
-def _head_path(tree: _Tree, j_arms: int, arm_starts, pose, up, eps) -> list:
-    others = [c for c in tree.children[j_arms] if c not in arm_starts]
-    if not others:
-        return []
-    node = max(others, key=lambda c: (tree.reach(c), -c))
-    path = [node]
-    while tree.children[node]:
-        kids = tree.children[node]
-        if len(kids) == 1:
-            c = kids[0]
-            v = pose[c] - pose[node]
-            if np.linalg.norm(v) > eps and float(_unit(v) @ up) < -0.2:
-                break  # turns down: a jaw, not the top of the head
-        else:
-            # The branch that rises highest carries on (a head-top end site over eyes,
-            # face stubs or a twist bone); it must leave upward, else the face fans out here.
-            rise = [max(float((pose[d] - pose[node]) @ up) for d in tree.subtree(k)) for k in kids]
-            c = kids[int(np.argmax(rise))]
-            v = pose[c] - pose[node]
-            if np.linalg.norm(v) <= eps or float(_unit(v) @ up) < 0.5:
-                break
-        path.append(c)
-        node = c
-    return path
-
-
 def body_mask(parents, landmarks) -> np.ndarray:
     """(P,) bool: points on the path from ``root`` to some landmark (the drawn body)."""
     parents = np.asarray(parents, dtype=np.int64)
@@ -418,55 +161,94 @@ def resolve_rig(names, parents, rest, poses=None) -> RigResult:
     parents = np.asarray(parents, dtype=np.int64)
     P = len(names)
     if P < 5:
-        _fail(f"only {P} point{'s' if P != 1 else ''}, too few for a body")
+        fail(f"only {P} point{'s' if P != 1 else ''}, too few for a body")
     candidates = [("rest", rest)]
     if poses is not None:
         poses = np.asarray(poses, dtype=np.float64)
         candidates += [(f"frame sample {k}", poses[k]) for k in range(len(poses))]
-    # Bone lengths are the same in every pose (rotation-only joints); the median
-    # over the poses also covers files whose translation channels restate the offsets.
-    all_pos = np.stack([c[1] for c in candidates])
-    seg = np.zeros(P)
-    has_parent = parents >= 0
-    seg[has_parent] = np.median(np.linalg.norm(
-        all_pos[:, has_parent] - all_pos[:, parents[has_parent]], axis=-1), axis=0)
-    tree = _Tree(names, parents, seg)
+    tree = Tree(names, parents, _bone_lengths(candidates, parents))
     diameter = tree.diameter()
     if diameter <= 0:
-        _fail("every bone has zero length")
+        fail("every bone has zero length")
     eps = 1e-4 * diameter
-    legs_pair, arms_pair = _choose_pairs(tree, _find_pairs(tree, 0.2 * diameter))
+    legs_pair, arms_pair = choose_pairs(tree, find_pairs(tree, 0.2 * diameter))
     j_legs, j_arms = legs_pair[0], arms_pair[0]
     root = tree.lca(j_legs, j_arms)
     if j_arms != root and not tree.inside(j_arms, root):
-        _fail("the arms do not hang from the spine above the legs")
-
+        fail("the arms do not hang from the spine above the legs")
     limbs = {
-        "a_leg": _Limb(legs_pair[1], tree.main_path(legs_pair[1]), j_legs),
-        "b_leg": _Limb(legs_pair[2], tree.main_path(legs_pair[2]), j_legs),
-        "a_arm": _Limb(arms_pair[1], tree.main_path(arms_pair[1]), j_arms),
-        "b_arm": _Limb(arms_pair[2], tree.main_path(arms_pair[2]), j_arms),
+        "a_leg": Limb(legs_pair[1], tree.main_path(legs_pair[1]), j_legs),
+        "b_leg": Limb(legs_pair[2], tree.main_path(legs_pair[2]), j_legs),
+        "a_arm": Limb(arms_pair[1], tree.main_path(arms_pair[1]), j_arms),
+        "b_arm": Limb(arms_pair[2], tree.main_path(arms_pair[2]), j_arms),
     }
     notes: list[str] = []
-
-    # The pose the geometry is read from: rest when it stands, else the most upright sample.
-    ref_name, ref = candidates[0]
-    pre = {k: _leg(tree, limbs[k], ref, eps, names[limbs[k].start])[0]["ankle"] for k in ("a_leg", "b_leg")}
-    scores = [_upright_score(pos, root, j_arms, list(pre.values())) for _, pos in candidates]
-    if scores[0] < 0.8 and len(candidates) > 1:
-        best_pose = int(np.argmax(scores[1:])) + 1
-        if scores[best_pose] > scores[0]:
-            ref_name, ref = candidates[best_pose]
-    if max(scores) < 0.3:
-        notes.append("no pose stands upright (legs opposite the spine); left/right and head are uncertain")
-
-    legs = {k: _leg(tree, limbs[k], ref, eps, names[limbs[k].start]) for k in ("a_leg", "b_leg")}
-    arms = {k: _arm(tree, limbs[k], ref, eps, names[limbs[k].start]) for k in ("a_arm", "b_arm")}
+    ref_name, ref = _reference_pose(tree, limbs, candidates, root, j_arms, eps, notes)
+    legs = {k: leg_points(tree, limbs[k], ref, eps, names[limbs[k].start]) for k in ("a_leg", "b_leg")}
+    arms = {k: arm_points(tree, limbs[k], ref, eps, names[limbs[k].start]) for k in ("a_arm", "b_arm")}
     for k in arms:  # the chain through the hand chosen, not through a longer prop
-        limbs[k] = _Limb(limbs[k].start, arms[k][0].pop("chain"), limbs[k].junction)
-    up = _unit(ref[j_arms] - ref[root])
+        limbs[k] = Limb(limbs[k].start, arms[k][0].pop("chain"), limbs[k].junction)
+    up = unit(ref[j_arms] - ref[root])
+    (lleg, rleg, larm, rarm), sides_how = _sides(names, limbs, legs, ref, up, notes)
+    for side, key in (("left", lleg), ("right", rleg)):
+        notes.extend(f"{side} leg: " + n.format(s=side[0]) for n in legs[key][1])
+    for side, key in (("left", larm), ("right", rarm)):
+        notes.extend(f"{side} arm: " + n.format(s=side[0]) for n in arms[key][1])
+    head, head_chain = _head(tree, j_arms, limbs, arms, ref, up, eps, names, notes)
+    spine, thorax, thorax_start = _thorax(tree, root, j_arms, head_chain, arms[larm][0], arms[rarm][0], ref,
+                                          eps, diameter)
+    lm = {
+        "root": root,
+        "head": head,
+        "lhand": arms[larm][0]["hand"], "rhand": arms[rarm][0]["hand"],
+        "lfoot": legs[lleg][0]["foot"], "rfoot": legs[rleg][0]["foot"],
+        "ltoes": legs[lleg][0]["toes"], "rtoes": legs[rleg][0]["toes"],
+        "lclavicle": arms[larm][0]["shoulder"], "rclavicle": arms[rarm][0]["shoulder"],
+        "thorax": thorax, "thorax_start": thorax_start,
+        "lhipjoint": legs[lleg][0]["hip"], "rhipjoint": legs[rleg][0]["hip"],
+    }
+    lm = {k: int(lm[k]) for k in LANDMARKS}
+    chains = {
+        "lleg": tuple(limbs[lleg].path), "rleg": tuple(limbs[rleg].path),
+        "larm": tuple(limbs[larm].path), "rarm": tuple(limbs[rarm].path),
+        "spine": tuple(spine), "head": tuple(head_chain),
+    }
+    return RigResult(landmarks=lm, body=body_mask(parents, lm), notes=tuple(notes), chains=chains,
+                     sides=sides_how, pose=ref_name)
 
-    # Left and right: names first, geometry otherwise.
+
+def _bone_lengths(candidates, parents) -> np.ndarray:
+    """(P,) bone lengths: the same in every pose (rotation-only joints); the median over
+    the poses also covers files whose translation channels restate the offsets."""
+    all_pos = np.stack([c[1] for c in candidates])
+    seg = np.zeros(len(parents))
+    has_parent = parents >= 0
+    seg[has_parent] = np.median(np.linalg.norm(
+        all_pos[:, has_parent] - all_pos[:, parents[has_parent]], axis=-1), axis=0)
+    return seg
+
+
+def _reference_pose(tree, limbs, candidates, root, j_arms, eps, notes):
+    """(name, (P, 3) pose) the geometry is read from: rest when it stands, else the most upright sample."""
+    names = tree.names
+    ref_name, ref = candidates[0]
+    ankles = [leg_points(tree, limbs[k], ref, eps, names[limbs[k].start])[0]["ankle"] for k in ("a_leg", "b_leg")]
+    scores = [upright_score(pos, root, j_arms, ankles) for _, pos in candidates]
+    if scores[0] < 0.8 and len(candidates) > 1:
+        best = int(np.argmax(scores[1:])) + 1
+        if scores[best] > scores[0]:
+            ref_name, ref = candidates[best]
+    if max(scores) < 0.3:
+        notes.append(NOT_UPRIGHT)
+    return ref_name, ref
+
+
+#: The note for a skeleton with no upright pose (the BVH reader names it as a cause of odd heights).
+NOT_UPRIGHT = "no pose stands upright (legs opposite the spine); left/right and head are uncertain"
+
+
+def _sides(names, limbs, legs, ref, up, notes):
+    """((left leg, right leg, left arm, right arm) keys, how): names first, the pose otherwise."""
     sides_how = "names"
     leg_vote = side_of_names([names[p] for p in limbs["a_leg"].path], [names[p] for p in limbs["b_leg"].path])
     arm_vote = side_of_names([names[p] for p in limbs["a_arm"].path], [names[p] for p in limbs["b_arm"].path])
@@ -484,7 +266,7 @@ def resolve_rig(names, parents, rest, poses=None) -> RigResult:
             facing = facing - (facing @ up) * up
             sides_how = "default"
             notes.append("left/right guessed: names give no side and the feet no facing direction")
-        left = _unit(np.cross(up, _unit(facing)))
+        left = unit(np.cross(up, unit(facing)))
 
         def geo_vote(a, b):
             pa = ref[limbs[a].path].mean(axis=0)
@@ -496,30 +278,28 @@ def resolve_rig(names, parents, rest, poses=None) -> RigResult:
             arm_vote = geo_vote("a_arm", "b_arm")
     lleg, rleg = ("a_leg", "b_leg") if leg_vote > 0 else ("b_leg", "a_leg")
     larm, rarm = ("a_arm", "b_arm") if arm_vote > 0 else ("b_arm", "a_arm")
+    return (lleg, rleg, larm, rarm), sides_how
 
-    for side, key in (("left", lleg), ("right", rleg)):
-        notes.extend(f"{side} leg: " + n.format(s=side[0]) for n in legs[key][1])
-    for side, key in (("left", larm), ("right", rarm)):
-        notes.extend(f"{side} arm: " + n.format(s=side[0]) for n in arms[key][1])
 
-    # Head: up the chain above the arms' junction.
-    arm_starts = {limbs["a_arm"].start, limbs["b_arm"].start}
-    head_path = _head_path(tree, j_arms, arm_starts, ref, up, eps)
+def _head(tree, j_arms, limbs, arms, ref, up, eps, names, notes):
+    """(head point, head chain): up the chain above the arms' junction."""
+    chain = head_path(tree, j_arms, {limbs["a_arm"].start, limbs["b_arm"].start}, ref, up, eps)
     upper_arm = np.mean([tree.seg[arms[k][0]["elbow"]] for k in arms])
-    if head_path:
-        head = head_path[-1]
-        reach = np.linalg.norm(ref[head] - ref[j_arms])
-        if reach < 0.5 * upper_arm:
-            notes.append(f"no head joint: head = '{names[head]}' (top of the neck chain), approximate")
-    else:
-        head = j_arms
-        notes.append(f"no neck or head above the arms: head = '{names[head]}', approximate")
+    if not chain:
+        notes.append(f"no neck or head above the arms: head = '{names[j_arms]}', approximate")
+        return j_arms, chain
+    head = chain[-1]
+    if np.linalg.norm(ref[head] - ref[j_arms]) < 0.5 * upper_arm:
+        notes.append(f"no head joint: head = '{names[head]}' (top of the neck chain), approximate")
+    return head, chain
 
-    # Thorax: the spine/neck point nearest where the clavicles start.
+
+def _thorax(tree, root, j_arms, head_chain, larm, rarm, ref, eps, diameter):
+    """(spine root..arms, thorax, thorax_start): the spine/neck point nearest where the clavicles start."""
     spine = tree.ancestors(j_arms)
     spine = spine[:spine.index(root) + 1][::-1]  # root ... j_arms
-    line = spine + head_path
-    target = 0.5 * (ref[arms[larm][0]["clav_start"]] + ref[arms[rarm][0]["clav_start"]])
+    line = spine + head_chain
+    target = 0.5 * (ref[larm["clav_start"]] + ref[rarm["clav_start"]])
     d = np.linalg.norm(ref[line] - target, axis=1)
     tol = max(eps, 1e-6 * diameter)
     best = int(max(i for i in range(len(line)) if d[i] <= d.min() + tol))
@@ -529,23 +309,4 @@ def resolve_rig(names, parents, rest, poses=None) -> RigResult:
     s = best - 1
     while s > 0 and np.linalg.norm(ref[line[s]] - ref[thorax]) <= eps:
         s -= 1
-    thorax_start = line[max(s, 0)]
-
-    lm = {
-        "root": root,
-        "head": head,
-        "lhand": arms[larm][0]["hand"], "rhand": arms[rarm][0]["hand"],
-        "lfoot": legs[lleg][0]["foot"], "rfoot": legs[rleg][0]["foot"],
-        "ltoes": legs[lleg][0]["toes"], "rtoes": legs[rleg][0]["toes"],
-        "lclavicle": arms[larm][0]["shoulder"], "rclavicle": arms[rarm][0]["shoulder"],
-        "thorax": thorax, "thorax_start": thorax_start,
-        "lhipjoint": legs[lleg][0]["hip"], "rhipjoint": legs[rleg][0]["hip"],
-    }
-    lm = {k: int(lm[k]) for k in LANDMARKS}
-    chains = {
-        "lleg": tuple(limbs[lleg].path), "rleg": tuple(limbs[rleg].path),
-        "larm": tuple(limbs[larm].path), "rarm": tuple(limbs[rarm].path),
-        "spine": tuple(spine), "head": tuple(head_path),
-    }
-    return RigResult(landmarks=lm, body=body_mask(parents, lm), notes=tuple(notes), chains=chains,
-                     sides=sides_how, pose=ref_name)
+    return spine, thorax, line[max(s, 0)]
