@@ -5,7 +5,7 @@ conventions; this module finds the landmarks of *any* humanoid tree without
 looking at what its joints are called (names only break the left/right tie).
 
 How (:func:`resolve_rig`; the parts are in :mod:`kaihara_kf.io._limbs`)
---------------------------------
+-----------------------------------------------------------------------
 1. **Limb pairs.** A *big branch* of a point is a child subtree whose longest
    path is at least a fifth of the tree's longest leaf-to-leaf path (legs, arms,
    the spine with everything above it; never fingers, toes or face). A *limb* is
