@@ -69,7 +69,7 @@ def walk_values(frames: int = 120, fps: float = 30.0, *, scale: float = 1.0, see
 
 
 def humanoid_bvh(values: np.ndarray | None = None, *, first: str = "ROOT", prefix: str = "",
-                 after_offset=None, scale: float = 1.0, fps: float = 30.0) -> bytes:
+                 after_offset=None, scale: float = 1.0, fps: float = 30.0, along_bones: bool = False) -> bytes:
     """The BVH text of the humanoid with ``values`` (default :func:`walk_values`).
 
     first : the keyword of the first node ('ROOT', or 'JOINT' as Mixamo's T-pose exports).
@@ -77,12 +77,19 @@ def humanoid_bvh(values: np.ndarray | None = None, *, first: str = "ROOT", prefi
     after_offset : callable ``(name) -> line or None``, a line written after each OFFSET
         (Kinect v2's ``ROT x y z w``); End Sites get it too, named ``<joint>_end``.
     scale : file units per centimetre (10 for millimetres).
+    along_bones : every OFFSET (but the root's) written along +y, the bone's own axis, its
+        length kept: the orientation is left to vendor lines, as a Kinect v2 exporter
+        writing joint orientations may do. Read as BVH, no pose stands upright.
     """
     values = walk_values(scale=scale) if values is None else values
     children: dict = {}
     for name, parent, _ in JOINTS:
         children.setdefault(parent, []).append(name)
     offsets = {name: off for name, _, off in JOINTS}
+    ends = dict(END_SITES)
+    if along_bones:
+        offsets = {name: (0.0, math.hypot(*off), 0.0) if parent else off for name, parent, off in JOINTS}
+        ends = {name: (0.0, math.hypot(*off), 0.0) for name, off in END_SITES.items()}
     out = ["HIERARCHY"]
 
     def num(x):
@@ -104,10 +111,10 @@ def humanoid_bvh(values: np.ndarray | None = None, *, first: str = "ROOT", prefi
         out.append(f"{tab}\tCHANNELS {chans}")
         for child in children.get(name, ()):
             emit(child, depth + 1)
-        if name in END_SITES:
+        if name in ends:
             out.append(f"{tab}\tEnd Site")
             out.append(f"{tab}\t{{")
-            out.append(f"{tab}\t\tOFFSET {' '.join(num(x) for x in END_SITES[name])}")
+            out.append(f"{tab}\t\tOFFSET {' '.join(num(x) for x in ends[name])}")
             extra(f"{name}_end", depth + 2)
             out.append(f"{tab}\t}}")
         out.append(tab + "}")

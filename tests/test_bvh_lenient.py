@@ -129,3 +129,49 @@ def test_refusals_that_protect_the_user_stay(tmp_path):
         _read(("\n".join(text.splitlines()[:-1]) + "\n").encode())
     with pytest.raises(BvhError, match="OFFSET: values must be finite"):
         _read(text.replace("OFFSET 0.0000 26.0000 0.0000", "OFFSET 0 inf 0").encode())
+
+
+# --- no unit gives a human height (the Kinect v2 giant) ----------------------------------
+
+def _height_warnings(clip) -> list[str]:
+    return [w for w in clip.warnings if "human height" in w or "m tall in" in w]
+
+
+def test_a_skeleton_that_never_stands_and_fits_no_unit_is_said_so_and_drawn_as_a_person():
+    # Kinect v2 layout, ROT lines, every bone along its own axis, 3.5 m tall were it millimetres.
+    data = S.humanoid_bvh(after_offset=S.rot_line(), along_bones=True, scale=31.0)
+    clip = _read(data, "kinect.bvh")
+    assert _height_warnings(clip) == [
+        "kinect.bvh: no length unit gives a human height (3.50 m in millimetres is the nearest); likely cause: "
+        "the skeleton never stands upright in the file (no pose has its legs below its spine), so its height "
+        "is measured along its bones; its ROT lines, which BVH readers ignore, may hold the rest orientation "
+        "its exporter meant; drawn 1.70 m tall instead (0.000486 m per file unit): give the length unit if "
+        "you know it"]
+    assert clip.skeleton.length_to_metres == pytest.approx(1.70 / 3500.0, rel=0.01)
+
+
+def test_an_upright_body_in_no_known_unit_names_the_unit_as_the_cause():
+    clip = _read(S.humanoid_bvh(scale=35.0), "big.bvh")  # 6.2 m were it millimetres, 62 m in cm
+    [warning] = _height_warnings(clip)
+    assert warning.startswith("big.bvh: no length unit gives a human height (6.15 m in millimetres is the "
+                              "nearest); likely cause: the file's length unit is none of m, dm, cm, mm, in or CMU's")
+    pos = forward_kinematics(clip).positions
+    extent = pos[:, clip.skeleton.body, 1].max(axis=1) - pos[:, clip.skeleton.body, 1].min(axis=1)
+    assert 1.6 <= extent.max() <= 1.8  # a person, not a giant
+
+
+def test_a_unit_the_user_gives_is_kept_and_the_giant_is_named():
+    from kaihara_kf.io import ReadOptions
+
+    data = S.humanoid_bvh(after_offset=S.rot_line(), along_bones=True, scale=31.0)
+    clip = read_motion_bytes(data, "kinect.bvh", options=ReadOptions(unit="mm"))
+    assert clip.skeleton.length_to_metres == 0.001
+    assert _height_warnings(clip) == ["kinect.bvh: skeleton would be 3.50 m tall in millimetres; check --unit"]
+
+
+@pytest.mark.parametrize("scale, unit", [(1.0, "cm"), (10.0, "mm"), (0.01, "m"), (0.1, "dm")])
+def test_bodies_a_unit_fits_keep_their_unit(scale, unit):
+    from kaihara_kf.options import UNITS
+
+    clip = _read(S.humanoid_bvh(scale=scale))
+    assert clip.skeleton.length_to_metres == UNITS[unit] and _height_warnings(clip) == []

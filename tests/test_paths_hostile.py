@@ -114,7 +114,8 @@ def test_check_path_says_what_is_wrong_in_order(tmp_path):
     assert info.value.option == "scene" and isinstance(info.value, UsageError)
     os.mkfifo(tmp_path / "p")
     # The kind of file comes before the suffix: a FIFO is not "a wrong suffix".
-    with pytest.raises(PathError, match=r"p: is a FIFO \(named pipe\), not a regular file; give a scene file \(\.toml\)"):
+    with pytest.raises(PathError, match=r"p: is a FIFO \(named pipe\), not a regular file; "
+                                        r"give a scene file \(\.toml\)"):
         check_path(tmp_path / "p", "scene")
     (tmp_path / "s.txt").write_text("[sheet]\n")
     with pytest.raises(PathError, match=r"s\.txt: a scene file ends in \.toml; this one ends in '\.txt'$"):

@@ -77,6 +77,7 @@ def _named(names, landmarks):
 @pytest.mark.parametrize("rel", EXTERNAL_MOTIONS)
 def test_external_file_reads_as_an_upright_person(external_dir, rel):
     clip = read_motion(external_dir / rel)  # no --skeleton, --unit, --up, --mapping
+    assert not any("no length unit" in w or "m tall in" in w for w in clip.warnings), clip.warnings
     poses = forward_kinematics(clip)
     lm, pos, body = poses.landmarks, poses.positions, poses.body
     assert set(lm) == set(LANDMARKS) and body is not None and body[list(lm.values())].all()

@@ -51,7 +51,7 @@ class Hierarchy:
     names, parents, offsets (3 floats each, file units), channels ('tx'..'rz'
     tuples), is_end, decl (1-based declaration lines): one entry per node in file
     order. motion_index : 0-based index of the MOTION line. notes : warnings
-    (no file name).
+    (no file name). ignored : the words of the lines ignored, as first written.
     """
 
     names: list = field(default_factory=list)
@@ -62,6 +62,7 @@ class Hierarchy:
     decl: list = field(default_factory=list)
     motion_index: int = -1
     notes: list = field(default_factory=list)
+    ignored: tuple = ()
 
 
 def _floats(tokens, path, line, what):
@@ -228,6 +229,7 @@ class _Parser:
                             f"(line {self.h.decl[node]}) is still open; a '}}' is missing")
         self.h.motion_index = index
         self.h.notes = self.findings()
+        self.h.ignored = tuple(w for _, w, _ in sorted(self.unknown.values()))
         return self.h
 
     def findings(self) -> list[str]:

@@ -28,9 +28,10 @@ from pathlib import Path
 
 from ..errors import InputError, UsageError
 
-__all__ = ["WORD", "numbers", "misspelled", "parse_number", "MAX_LENGTH_M", "MAX_ANGLE_DEG", "ReadLimitError", "PathError", "FileKind", "FILE_KINDS", "check_path",
-           "read_bounded", "read_file", "file_kind", "decode_text", "decode_line", "normalise_newlines",
-           "check_size", "check_text", "strip_bom"]
+__all__ = ["MAX_LENGTH_M", "MAX_ANGLE_DEG", "ReadLimitError", "PathError", "FileKind", "FILE_KINDS",
+           "check_path", "read_bounded", "read_file", "file_kind", "decode_text", "decode_line",
+           "normalise_newlines", "check_size", "check_text", "strip_bom", "WORD", "numbers", "misspelled",
+           "parse_number"]
 
 _BOM = b"\xef\xbb\xbf"
 

@@ -38,6 +38,7 @@ from ._bvh_hierarchy import parse_hierarchy
 from ._bvh_motion import FRAME_TIME_LINE, parse_motion
 from ._text import MAX_ANGLE_DEG, MAX_LENGTH_M, check_text, decode_text, normalise_newlines, read_file, strip_bom
 from .mapping import MappingResult, landmarks_for_bvh, load_mapping
+from .rig import NOT_UPRIGHT
 
 __all__ = ["read", "read_bytes", "parse", "ParsedBvh", "UNITS", "parse_unit", "guess_unit", "rest_positions"]
 
@@ -54,7 +55,8 @@ class ParsedBvh:
     channels (P,) tuples of 'tx'..'rz', is_end (P,) bool, lines (P,) 1-based
     declaration lines, values (F, C) float64, frame_time s (or None when the
     file gives 0), frame_time_text as written, frame_time_line 1-based,
-    row_lines (F,) int64 1-based line of each frame row.
+    row_lines (F,) int64 1-based line of each frame row, ignored_keywords the
+    HIERARCHY words read past (``('ROT',)``).
     """
 
     names: tuple
@@ -68,6 +70,7 @@ class ParsedBvh:
     frame_time_text: str
     frame_time_line: int
     row_lines: np.ndarray | None = None
+    ignored_keywords: tuple = ()
 
 
 # --- decoding -----------------------------------------------------------------
@@ -130,6 +133,7 @@ def parse(raw: bytes, path="<bvh>", *, max_frames: int | None = None) -> tuple[P
         frame_time_text=ft_text,
         frame_time_line=ft_line,
         row_lines=row_lines,
+        ignored_keywords=h.ignored,
     )
     return parsed, notes
 
@@ -263,6 +267,35 @@ def _check_magnitudes(parsed: ParsedBvh, path, to_m: float) -> None:
                                    f"{what}; the file is corrupt" + ("" if kinds[c] else " or --unit wrong"))
 
 
+def _fits_a_unit(height_raw: float) -> bool:
+    """Whether some unit of :data:`kaihara_kf.options.UNITS` makes the body a plausible height."""
+    lo, hi = _PLAUSIBLE_HEIGHT_M
+    return any(lo <= height_raw * f <= hi for f in _options.UNITS.values())
+
+
+def _no_unit_fits(height_raw: float, upright: bool, ignored: tuple) -> tuple[str, float, str]:
+    """(label, metres per file unit, warning) for a body no unit gives a human height.
+
+    The lengths are scaled so the body is a typical adult's height: a guess either
+    way, but one that draws a person, not a 3.5 m giant; the warning says which
+    unit came nearest and the likely cause.
+    """
+    near_label, near = guess_unit(height_raw) if height_raw > 0 else ("m", 1.0)
+    to_m = _TYPICAL_HEIGHT_M / height_raw if height_raw > 0 else 1.0
+    if not upright:
+        cause = ("the skeleton never stands upright in the file (no pose has its legs below its spine), "
+                 "so its height is measured along its bones")
+        if ignored:
+            words = "/".join(ignored[:3])
+            cause += f"; its {words} lines, which BVH readers ignore, may hold the rest orientation its exporter meant"
+    else:
+        cause = "the file's length unit is none of m, dm, cm, mm, in or CMU's"
+    return (f"{to_m:.3g} m/unit", to_m,
+            f"no length unit gives a human height ({height_raw * near:.2f} m in "
+            f"{_options.UNIT_WORDS[near_label]} is the nearest); likely cause: {cause}; drawn "
+            f"{_TYPICAL_HEIGHT_M:.2f} m tall instead ({to_m:.3g} m per file unit): give the length unit if you know it")
+
+
 def _base(path) -> str:
     return str(path).replace("\\", "/").rsplit("/", 1)[-1]
 
@@ -324,14 +357,21 @@ def read_bytes(raw: bytes, name: str, skeleton: bytes | None = None, skeleton_na
     if unit_opt is not None:
         unit_label, to_m = _options.parse_unit(unit_opt)
         unit_text = f"lengths in {_options.UNIT_WORDS.get(unit_label, unit_label)}"
-    else:
+    elif _fits_a_unit(height_raw):
         unit_label, to_m = guess_unit(height_raw)
         unit_text = f"lengths look like {_options.UNIT_WORDS[unit_label]}"
         guessed.insert(0, "--unit")
+    else:  # a giant in the nearest unit: say why, and draw a person's height instead
+        upright = NOT_UPRIGHT not in result.notes and _detect_up(parsed, offsets, lm, sample)[1] == "detected"
+        unit_label, to_m, note = _no_unit_fits(height_raw, upright, parsed.ignored_keywords)
+        warnings.append(f"{name}: {note}")
+        unit_text = "lengths scaled to a person's height"
+        guessed.insert(0, "--unit")
     height_m = height_raw * to_m
     if guessed:
-        warnings.append(f"{name}: landmarks by {result.description}; {unit_text} (height {height_m:.2f} m "
-                        f"if so), {up_text}; {'/'.join(guessed)} override{'s' if len(guessed) == 1 else ''}")
+        if_so = "" if unit_text.startswith("lengths scaled") else f" (height {height_m:.2f} m if so)"
+        warnings.append(f"{name}: landmarks by {result.description}; {unit_text}{if_so}, {up_text}; "
+                        f"{'/'.join(guessed)} override{'s' if len(guessed) == 1 else ''}")
     if not (_PLAUSIBLE_HEIGHT_M[0] <= height_m <= _PLAUSIBLE_HEIGHT_M[1]):
         warnings.append(f"{name}: skeleton would be {height_m:.2f} m tall in "
                         f"{_options.UNIT_WORDS.get(unit_label, unit_label)}; check --unit")
