@@ -1,7 +1,7 @@
 """Hostile-input figures for the README: inputs tried, handled cleanly, and a 1M-frame AMC file.
 
     PYTHONPATH=. python benchmarks/bench_hostile.py [--seeds 20] [--frames 1000000] [--show 10]
-                                                    [--method kaihara] [--hostile 0]
+                                                    [--method kaihara] [--hostile 0] [--paths 0]
 
 1. Every mutation kind of ``tests/_hostile.py`` (truncation, byte flips, line
    duplication/deletion, extreme numbers, line endings/BOM/NUL, huge counts) with
@@ -14,6 +14,10 @@
    temporary folder: wall time and peak RSS of ``kaihara-kf select`` on it in a child
    process, beside the same for the sample itself (360 frames) measured in the same run
    (``--method`` picks the selection method for these two runs).
+3. Hostile paths (``tests/_hostile.py``: /dev/zero, a FIFO, a folder, an oversized sparse
+   file) for every path option of ``options.OPTIONS``, each a ``kaihara-kf`` child with
+   1 GiB of address space: exit status, wall time and peak RSS, beside ``select`` on the
+   sample measured in the same run.
 
 Times are wall-clock on whatever machine runs this; compare the two rows, not across machines.
 """
@@ -86,6 +90,40 @@ def measure(path: Path, limit_gb: float, method: str | None = None) -> tuple[int
         return proc.returncode, float("nan"), float("nan")
 
 
+def measure_argv(argv: list[str], limit_gb: float) -> tuple[int, str, list[str], float, float]:
+    """``kaihara-kf ARGV`` in a bounded child: (exit, stdout, stderr lines, wall s, peak RSS MB)."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    try:
+        proc = subprocess.run([sys.executable, "-c", _MEASURE, str(int(limit_gb * 2**30)), *argv],
+                              capture_output=True, text=True, env=env, timeout=60)
+    except subprocess.TimeoutExpired:
+        return -1, "", ["hung: no answer in 60 s"], float("nan"), float("nan")
+    err = proc.stderr.strip().splitlines()
+    try:
+        code, wall, peak = err[-1].split()
+        return int(code), proc.stdout, err[:-1], float(wall), float(peak)
+    except (IndexError, ValueError):  # killed before it could report
+        return proc.returncode, proc.stdout, err, float("nan"), float("nan")
+
+
+def hostile_paths() -> None:
+    """Section 3: every path option against every hostile path, timed against a plain run."""
+    with tempfile.TemporaryDirectory(prefix="kaihara-paths-") as tmp:
+        folder = Path(tmp)
+        code, _, _, wall, peak = measure_argv(["select", str(REPO / "assets" / "sample_01.amc"), "--json"], 1.0)
+        print(f"hostile paths (child, 1 GiB address space); baseline select on sample_01: exit {code}, "
+              f"{wall:.2f} s, peak RSS {peak:.0f} MB")
+        for option in H.path_options():
+            for how, expected in H.HOSTILE_PATHS.items():
+                case = folder / f"{option.name}-{how}"
+                case.mkdir()
+                value = H.hostile_path(how, case, H.file_kind_of(option.name))
+                code, out, err, wall, peak = measure_argv(H.option_argv(option, value, case), 1.0)
+                why = H.path_verdict(code, out, err, expected)
+                print(f"  --{option.name:9s} {how:10s} exit {code}  {wall:6.2f} s  peak RSS {peak:5.0f} MB  "
+                      f"{'clean' if why is None else 'NOT CLEAN: ' + why}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20, help="seeds per source and mutation kind")
@@ -93,6 +131,7 @@ def main() -> None:
     ap.add_argument("--show", type=int, default=10, help="unclean cases to print")
     ap.add_argument("--method", help="selection method for the long-file runs (default: the CLI's)")
     ap.add_argument("--hostile", type=int, default=1, help="0: skip the hostile inputs, only the long file")
+    ap.add_argument("--paths", type=int, default=1, help="0: skip the hostile paths")
     ap.add_argument("--memory-limit-gb", type=float, default=12.0,
                     help="address-space limit of the long-file child (exit 1 with MemoryError past it)")
     args = ap.parse_args()
@@ -131,6 +170,8 @@ def main() -> None:
                 code, wall, peak = measure(p, args.memory_limit_gb, args.method)
                 method = args.method or "default method"
                 print(f"  select --json ({method}) on {label:24s} exit {code}  {wall:8.2f} s  peak RSS {peak:8.0f} MB")
+    if args.paths:
+        hostile_paths()
 
 
 if __name__ == "__main__":
