@@ -9,6 +9,10 @@ A clean answer is either exit 2 with nothing on stdout and exactly one stderr li
 ``kaihara-kf: error: ...``, or exit 0 with a result that looks right (keyframes
 sorted, unique, inside the clip; finite numbers; stderr only warning lines) — and no
 numpy ``RuntimeWarning`` either way.
+
+The second family is hostile *paths* (``tests/test_paths_hostile.py``): /dev/zero, a
+FIFO, a folder and an oversized file for every path option of ``options.OPTIONS``, each
+to be refused at once in one line naming what the path is (:func:`path_verdict`).
 """
 
 from __future__ import annotations
