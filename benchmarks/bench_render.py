@@ -146,7 +146,7 @@ class Reference:
 def reference_plan(analysis, scene):
     """The tiles of the default sheet (keyframes + evenly spaced), planned by the product."""
     from kaihara_kf.pipeline import sheet_input
-    from kaihara_kf.render.sheet import plan_sheet
+    from kaihara_kf.render.plan import plan_sheet
 
     return plan_sheet(sheet_input(analysis), scene, "grid")
 
@@ -154,10 +154,10 @@ def reference_plan(analysis, scene):
 # --- PNG table -----------------------------------------------------------------------
 
 def png_table(rgb):
-    """``[(label, seconds, bytes)]``: Pillow's encoder against ``sheet.encode_png`` by zlib level."""
+    """``[(label, seconds, bytes)]``: Pillow's encoder against ``png.encode_png`` by zlib level."""
     from PIL import Image
 
-    from kaihara_kf.render.sheet import encode_png
+    from kaihara_kf.render.png import encode_png
 
     img = Image.fromarray(rgb)
     rows = []

@@ -1,7 +1,8 @@
 """The composition of the stages; the one place the CLI, archive and service call.
 
 read → kinematics → features → selection   (:func:`analyze`)
-                 → camera → meshing → rendering → sheet   (:func:`render_analysis`)
+                 → plan (camera, figures) → atlas → compose → page → png   (:func:`render_analysis`,
+                   :func:`kaihara_kf.render.sheet.render_sheet`)
 
 Each analysis stage's output is checked before the next stage sees it: values
 must be finite, and positions within :data:`MAX_POSITION_M` of the origin (an
@@ -294,10 +295,10 @@ def sheet_input(analysis: Analysis):
 def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout: str | None = None,
                     view: ViewLike = "auto", renderer: Renderer | None = None,
                     backend: str | None = None) -> Summary:
-    """Camera, meshing, rendering and sheet for an analysis.
+    """The contact sheet of an analysis (:func:`kaihara_kf.render.sheet.render_sheet`) and its sidecar.
 
     ``scene``: a preset name, a path to a TOML file or a :class:`kaihara_kf.render.scenes.Scene`;
-    ``layout``: grid | strip | overlay (default: the scene's); ``view``: auto | front |
+    ``layout``: grid | strip | overlay | card (default: the scene's); ``view``: auto | front |
     side | top | "AZ,EL"; ``renderer``: a :class:`kaihara_kf.render.backend.Renderer`,
     or ``backend``: osmesa | egl | fake (default: the process-wide OSMesa one).
     """

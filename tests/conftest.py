@@ -153,6 +153,14 @@ def walk_clip(walk_path):
 
 
 @pytest.fixture(scope="session")
+def walk_analysis_6(walk_clip):
+    """The walk's :class:`Analysis` with exactly six keyframes."""
+    from kaihara_kf.pipeline import analyze
+
+    return analyze(walk_clip, count=6)
+
+
+@pytest.fixture(scope="session")
 def walk_poses(walk_clip):
     from kaihara_kf.pipeline import run_kinematics
 

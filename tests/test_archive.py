@@ -534,10 +534,12 @@ def test_gallery_extras_are_written_with_the_clip(tmp_path, cmu_dir, monkeypatch
     from kaihara_kf.archive import runner
     from kaihara_kf.render.scenes import load_scene
 
+    from kaihara_kf.render.preview import ClipExtras
+
     fake = types.ModuleType("kaihara_kf.render.preview")
     fake.EXTRA_OUTPUTS = {"card.png": "card", "preview.webp": "preview"}
-    fake.clip_extras = lambda analysis, *, renderer, scene: {
-        "card.png": b"card %d" % analysis.clip.n_frames, "preview.webp": b"webp"}
+    fake.clip_extras = lambda analysis, *, renderer, scene: ClipExtras(
+        files={"card.png": b"card %d" % analysis.clip.n_frames, "preview.webp": b"webp"}, card_frames=(3, 1, 2))
     monkeypatch.setitem(sys.modules, "kaihara_kf.render.preview", fake)
     import kaihara_kf
     import kaihara_kf.render
@@ -557,6 +559,7 @@ def test_gallery_extras_are_written_with_the_clip(tmp_path, cmu_dir, monkeypatch
     rec = runner._store(clip, res, src, out, 600.0)
     assert rec.outputs["card"] == "subjects/09/09_06.card.png" and rec.outputs["preview"].endswith(".preview.webp")
     assert (out / rec.outputs["card"]).read_bytes() == b"card %d" % rec.frames
+    assert json.loads((out / rec.outputs["json"]).read_text())["card"] == {"frames": [3, 1, 2]}  # as given
     assert (out / rec.outputs["json"]).is_file() and not list(out.rglob("*.part"))
 
 

@@ -10,7 +10,8 @@ from kaihara_kf.errors import UsageError
 from kaihara_kf.render.figures import build_body
 from kaihara_kf.pipeline import sheet_input
 from kaihara_kf.render.scenes import Scene
-from kaihara_kf.render.sheet import _anchor, local_ground, plan_tiles
+from kaihara_kf.render.floor import local_ground
+from kaihara_kf.render.plan import _anchor, plan_tiles
 
 CLIPS = ("02_01", "13_39", "05_06")
 
@@ -137,7 +138,8 @@ def test_every_joint_inside_every_tile_with_one_scale(analyses, clip, view):
     a = analyses[clip]
     inp = sheet_input(a)
     frames = np.concatenate([inp.keyframes, inp.uniform])
-    body, v, figs, grounds, cam = plan_tiles(inp, Scene(), frames, view)
+    plan = plan_tiles(inp, Scene(), frames, view)
+    body, v, figs, grounds, cam = plan.body, plan.view, plan.figures, plan.grounds, plan.camera
     assert v.mode == ("fixed" if "," in view else view)
     W, H = cam.width, cam.height
     r_px = body.joint_radius / cam.metres_per_pixel

@@ -30,7 +30,7 @@ import pytest
 
 from conftest import run_cli, run_python
 from kaihara_kf.archive import gallery
-from kaihara_kf.render.preview import EXTRA_OUTPUTS, card_selection, clip_extras, preview_frames
+from kaihara_kf.render.preview import EXTRA_OUTPUTS, clip_extras, preview_frames
 
 REPO = Path(__file__).resolve().parent.parent
 WEIRD = "weird <i>&'\"#?"  # a clip name that must survive HTML, JSON, URLs and the file system
@@ -73,14 +73,21 @@ def _runs(flags) -> list[tuple[int, int]]:
 
 
 def _card_figure_heights(rgb: np.ndarray) -> list[int]:
-    """Height in pixels of the figure in each tile of a card image (tiles: the white boxes)."""
+    """Height in pixels of the figure in each tile of a card image (tiles: the white boxes), row by row."""
     white = (rgb == 255).all(axis=-1)
     heights = []
-    for x0, x1 in _runs(white[5]):  # row 5: inside the tiles' top margin, below the 4 px padding
-        if x1 - x0 < 40:
+    y = 0
+    while y < len(rgb):
+        tops = [r for r in _runs(white[y]) if r[1] - r[0] >= 40]  # a row of tiles starts here
+        if not tops:
+            y += 1
             continue
-        y0, y1 = max(_runs(white[:, x0 + 1]), key=lambda r: r[1] - r[0])
-        heights.append(_figure_height(rgb[y0:y1, x0:x1]))
+        bottom = y + 1
+        for x0, x1 in tops:
+            y0, y1 = next(r for r in _runs(white[:, x0 + 1]) if r[0] <= y < r[1])  # the tile's left edge
+            heights.append(_figure_height(rgb[y0:y1, x0:x1]))
+            bottom = max(bottom, y1)
+        y = bottom
     return heights
 
 
@@ -271,8 +278,9 @@ def site(tmp_path_factory, cmu_dir, cmu_bvh_dir):
             continue
         analysis = analyze_file(src / rec["source"], src / rec["skeleton"] if rec["skeleton"] else None)
         stem = rec["outputs"]["sheet"][: -len(".png")]
-        files = clip_extras(analysis, renderer=renderer, scene="thumbnail")
-        extras[rec["source"]] = (analysis, files)
+        got = clip_extras(analysis, renderer=renderer, scene="thumbnail")
+        files = got.files
+        extras[rec["source"]] = (analysis, files, got.card_frames)
         for name, data in files.items():
             (out / f"{stem}.{name}").write_bytes(data)
             rec["outputs"][EXTRA_OUTPUTS[name]] = f"{stem}.{name}"
@@ -309,22 +317,30 @@ def _open_index(b, site, fragment=""):
 # --- card and preview assets (no browser) -------------------------------------------------
 
 def test_card_shows_the_six_most_important_keyframes_large(site):
-    for source, (analysis, files) in site["extras"].items():
+    from kaihara_kf.render.scenes import load_scene
+
+    card = load_scene("card")
+    for source, (analysis, files, card_frames) in site["extras"].items():
         sel = analysis.selection
-        chosen = card_selection(sel)
-        assert list(chosen.keyframes) == sorted(int(k) for k in sel.pick_order[:6])
+        assert list(card_frames) == sorted(int(k) for k in sel.pick_order[:6])
         rgb = _png(files["card.png"])
-        assert rgb.shape[0] < 2.6 * 175  # a card, not a sheet
+        # The card layout of scenes/card.toml: rows of three 120 x 168 tiles under one header line.
+        assert rgb.shape[1] == 3 * card.tile.width + 4 * card.sheet.padding and rgb.shape[0] < 2.6 * 175
         heights = _card_figure_heights(rgb)
         assert len(heights) == min(6, len(sel.keyframes)), (source, heights)
-        assert max(heights) >= 100, (source, heights)
+        assert max(heights) >= card.tile.min_figure_height, (source, heights)
         assert _limb_mask(rgb).sum() > 2000
+    # The archive itself records the card's frames in each clip's sidecar.
+    for rec in _ok(site):
+        side = json.loads((site["out"] / rec["outputs"]["json"]).read_text())
+        analysis, _, card_frames = site["extras"][rec["source"]]
+        assert side["card"] == {"frames": list(card_frames)}
 
 
 def test_preview_is_a_short_loop_with_the_same_colours(site):
     from PIL import Image
 
-    for source, (analysis, files) in site["extras"].items():
+    for source, (analysis, files, _) in site["extras"].items():
         with Image.open(io.BytesIO(files["preview.webp"])) as im:
             assert im.format == "WEBP" and im.is_animated
             n = im.n_frames
@@ -448,20 +464,24 @@ def _synthetic(n: int) -> list[dict]:
 
 def test_index_cards_show_figures_a_person_can_read(site, browser, tmp_path):
     _open_index(browser, site)
-    shot = browser.screenshot(site["root"] / "index.png")
-    cards = browser.js("""Array.from(document.querySelectorAll('#grid .card')).map(c => {
+    card_js = """Array.from(document.querySelectorAll('#grid .card')).map(c => {
         const img = c.querySelector('img.card-img'); const r = (img || c).getBoundingClientRect();
         return {source: c.dataset.source, failed: c.classList.contains('failed'), text: c.textContent,
                 box: [r.left, r.top, r.right, r.bottom], loaded: img ? img.naturalWidth : null,
-                shown: img ? r.width : null}; })""")
+                shown: img ? r.width : null}; })"""
+    cards = browser.js(card_js)
     assert len(cards) == len(site["records"])
     bad = [c for c in cards if c["failed"]]
     assert len(bad) == 1 and "not a BVH file" in bad[0]["text"] and bad[0]["source"] == "broken <&>.bvh"
-    for c in cards:
+    for i, c in enumerate(cards):
         if c["failed"]:
             continue
+        # A card is taller than a third of the window: look at each where it is scrolled into view.
+        browser.js(f"document.querySelectorAll('#grid .card')[{i}].scrollIntoView({{block: 'start'}})")
+        c = browser.js(card_js)[i]
+        shot = browser.screenshot(site["root"] / f"index-{i}.png")
         assert c["loaded"] and c["shown"] == c["loaded"], c  # shown at its own size: figures stay >= 100 px
-        x0, y0, x1, y1 = (int(round(v)) for v in c["box"])
+        x0, y0, x1, y1 = (max(int(round(v)), 0) for v in c["box"])
         crop = shot[y0:y1, x0:x1]
         heights = _card_figure_heights(crop)
         assert heights and max(heights) >= 100, (c["source"], heights)

@@ -120,14 +120,15 @@ def test_level_of_detail_looks_like_full_detail(walk_analysis, renderer):
     """The sheet's tessellation (from its scale) against the fixed full detail: the same picture."""
     import dataclasses
 
-    from kaihara_kf.render import sheet
+    from kaihara_kf.render.atlas import render_tiles
     from kaihara_kf.render.figures import FULL_DETAIL
+    from kaihara_kf.render.plan import plan_sheet
 
     scene = Scene()
-    plan = sheet.plan_sheet(sheet_input(walk_analysis), scene, "grid")
+    plan = plan_sheet(sheet_input(walk_analysis), scene, "grid")
     assert plan.detail.triangles(plan.body) < 0.7 * FULL_DETAIL.triangles(plan.body)
-    lod = sheet.render_tiles(plan, scene, renderer).atlas.astype(int)
-    full = sheet.render_tiles(dataclasses.replace(plan, detail=FULL_DETAIL), scene, renderer).atlas.astype(int)
+    lod = render_tiles(plan, scene, renderer).atlas.astype(int)
+    full = render_tiles(dataclasses.replace(plan, detail=FULL_DETAIL), scene, renderer).atlas.astype(int)
     diff = np.abs(lod - full)
     covered = (full[..., 3] > 0) | (lod[..., 3] > 0)
     assert diff.mean() < 1.0 and diff[covered].mean() < 8.0
@@ -176,6 +177,8 @@ def test_imports_stay_light_and_set_no_environment():
     code = (
         "import os, sys\n"
         "import kaihara_kf, kaihara_kf.render.sheet, kaihara_kf.render.backend, kaihara_kf.render.camera, kaihara_kf.render.figures\n"
+        "import kaihara_kf.render.plan, kaihara_kf.render.atlas, kaihara_kf.render.floor, kaihara_kf.render.compose\n"
+        "import kaihara_kf.render.page, kaihara_kf.render.png, kaihara_kf.render.preview\n"
         "import kaihara_kf.render.scenes, kaihara_kf.pipeline\n"
         "heavy = [m for m in ('OpenGL', 'pyrender', 'trimesh', 'PIL') if m in sys.modules]\n"
         "print(heavy, os.environ.get('PYOPENGL_PLATFORM'))\n"

@@ -1,4 +1,4 @@
-"""Sheet composition with the no-GL FakeRenderer: layouts, labels' space, determinism, sidecars."""
+"""Whole sheets with the no-GL FakeRenderer: layouts, the stages in order, determinism, sidecars, PNG."""
 
 from __future__ import annotations
 
@@ -13,15 +13,7 @@ from kaihara_kf.errors import UsageError
 from kaihara_kf.pipeline import render_analysis, sheet_input, summarize, write_summary
 from kaihara_kf.render.backend import FakeRenderer, Renderer, get_renderer
 from kaihara_kf.render.scenes import Scene, load_scene, scene_from_mapping
-from kaihara_kf.render.sheet import display_offsets, render_sheet
-
-
-@pytest.fixture(scope="module")
-def walk_analysis_6(walk_clip):
-    """The walk's :class:`Analysis` with exactly six keyframes."""
-    from kaihara_kf.pipeline import analyze
-
-    return analyze(walk_clip, count=6)
+from kaihara_kf.render.sheet import render_sheet
 
 
 @pytest.fixture(scope="module")
@@ -95,17 +87,6 @@ def test_overlay_poses_do_not_overlap_and_keep_time_order(walk_analysis_6, jump)
         _assert_figures_inside(res, Scene().tile.background)
 
 
-def test_display_offsets_push_apart_and_pull_in():
-    lo, hi = np.array([0.0, 0.1, 5.0]), np.array([1.0, 1.1, 6.0])
-    off = display_offsets(lo, hi, gap=0.1, max_gap=0.5)
-    placed_lo, placed_hi = lo + off, hi + off
-    gaps = placed_lo[1:] - placed_hi[:-1]
-    np.testing.assert_allclose(gaps, [0.1, 0.5])
-    # Real spacing within the range is kept.
-    off = display_offsets(np.array([0.0, 1.3]), np.array([1.0, 2.3]), gap=0.1, max_gap=0.5)
-    np.testing.assert_allclose(off, 0.0)
-
-
 def test_same_input_same_bytes(walk_analysis_6):
     a = render_sheet(sheet_input(walk_analysis_6), Scene(), renderer=FakeRenderer()).png
     b = render_sheet(sheet_input(walk_analysis_6), Scene(), renderer=FakeRenderer()).png
@@ -133,18 +114,6 @@ def test_unknown_layout_is_a_usage_error(walk_analysis_6):
         render_sheet(sheet_input(walk_analysis_6), Scene(), layout="mosaic", renderer=FakeRenderer())
 
 
-def test_font_fallback_when_dejavu_is_absent(walk_analysis_6, monkeypatch):
-    from kaihara_kf.render import sheet
-
-    sheet.load_font.cache_clear()
-    monkeypatch.setattr(sheet, "FONT_CANDIDATES", ("/nonexistent/DejaVuSans{}.ttf",))
-    try:
-        res = render_sheet(sheet_input(walk_analysis_6), Scene(), renderer=FakeRenderer())
-        assert len(res.png) > 1000
-    finally:
-        sheet.load_font.cache_clear()
-
-
 def test_render_analysis_sidecar_and_atomic_write(walk_analysis_6, tmp_path):
     s = render_analysis(walk_analysis_6, scene="paper", layout="strip", view="side", renderer=FakeRenderer())
     side = s.sidecar
@@ -168,44 +137,6 @@ def test_summarize_with_a_fake_renderer(walk_path):
 
 # --- issue #13 / #15 / #12: layouts that stay readable, the body mask, the score plot -------------
 
-def test_long_strip_wraps_into_two_rows_without_cut_labels(cmu_dir):
-    from kaihara_kf.render import sheet
-    from kaihara_kf.pipeline import analyze_file
-
-    a = analyze_file(cmu_dir / "135_06.amc")  # 24 keyframes: once a 2116 px strip with "f1287 · 10…"
-    scene = load_scene("thumbnail")
-    res = render_sheet(sheet_input(a), scene, renderer=FakeRenderer())
-    rows = sorted({t.box[1] for t in res.tiles})
-    assert len(rows) == 2 and len(res.tiles) == 24
-    assert max(sum(1 for t in res.tiles if t.box[1] == y) for y in rows) <= sheet.STRIP_COLUMNS
-    assert res.size[0] < 1100
-    # Every caption fits its tile whole: the layout never shortens one with an ellipsis.
-    page = sheet.layout_page(sheet_input(a), sheet.plan_sheet(sheet_input(a), scene, "strip"), scene)
-    captions = [t.text for t in page.texts if t.font == "label" and "s" in t.text and "keyframes" not in t.text]
-    assert captions and not any("…" in c for c in captions)
-    font = sheet.load_font(scene.labels.size)
-    for t in page.texts:
-        assert "…" not in t.text or t.y < 40, t  # only the header may be cut
-    for pl in page.placements:
-        caption = [t for t in page.texts if t.y > pl.y + scene.tile.height and pl.x <= t.x < pl.x + scene.tile.width
-                   and t.y < pl.y + scene.tile.height + 20]
-        right = max(t.x + sheet._text_w(font, t.text) for t in caption)
-        assert right <= pl.x + scene.tile.width + 1, caption
-
-
-def test_strip_of_many_keyframes_shows_the_most_important(cmu_dir):
-    from kaihara_kf.render import sheet
-    from kaihara_kf.pipeline import analyze_file
-
-    a = analyze_file(cmu_dir / "135_06.amc", count=40)
-    inp = sheet_input(a)
-    res = render_sheet(inp, load_scene("thumbnail"), renderer=FakeRenderer())
-    shown = [t.frame for t in res.tiles]
-    n = 2 * sheet.STRIP_COLUMNS
-    assert len(shown) == n and shown == sorted(shown)  # time order
-    assert set(shown) == set(a.selection.pick_order[:n].tolist())  # the first picked
-
-
 def test_card_shows_six_key_poses_large_in_time_order(cmu_dir):
     from kaihara_kf.pipeline import analyze_file
 
@@ -225,108 +156,32 @@ def test_card_shows_six_key_poses_large_in_time_order(cmu_dir):
         assert ys[-1] - ys[0] >= 100, t  # figures at least 100 px tall
 
 
-def _synthetic_input(with_mask: bool):
-    """A walking stick body with a floor-level root node far behind it and a long finger tip."""
-    from kaihara_kf.render.sheet import SheetInput
-
-    names = ("Reference", "Hips", "Spine", "Head", "LeftUpLeg", "LeftFoot", "RightUpLeg", "RightFoot",
-             "LeftHand", "LeftFingerTip")
-    parents = np.array([-1, 0, 1, 2, 1, 4, 1, 6, 2, 8])
-    F = 60
-    t = np.arange(F) / 30.0
-    pose = np.array([[0, 0, 0], [0, 1.0, 0], [0, 1.5, 0], [0, 1.75, 0], [0, 1.0, 0.1], [0, 0.05, 0.1],
-                     [0, 1.0, -0.1], [0, 0.05, -0.1], [0.1, 1.1, 0.25], [0.1, 1.1, 0.27]], float)
-    pos = np.repeat(pose[None], F, axis=0)
-    pos[:, 1:, 0] += t[:, None] * 1.2  # the body walks along +x; the reference node stays behind
-    pos[:, 5, 0] += 0.2 * np.sin(6 * t)
-    pos[:, 7, 0] -= 0.2 * np.sin(6 * t)
-    pos[:, 0, 0] = -3.0  # the reference node stays 3 m behind the start
-    pos[:, 9, 1] -= 2.1  # a finger tip two metres long, through the floor
-    body = np.ones(len(names), bool)
-    body[[0, 9]] = False
-    return SheetInput(name="synthetic", fps=30.0, positions=pos, names=names, parents=parents,
-                      landmarks={"root": 1, "head": 3}, keyframes=np.array([5, 30, 55]),
-                      uniform=np.array([0, 29, 59]), score=np.abs(np.sin(t)), ground=0.0,
-                      params={"method": "kaihara"}, body=body if with_mask else None)
-
-
-def test_points_outside_the_body_are_neither_drawn_nor_framed():
-    from kaihara_kf.render import sheet
-
-    scene = Scene()
-    masked = sheet.plan_sheet(_synthetic_input(True), scene, "grid")
-    full = sheet.plan_sheet(_synthetic_input(False), scene, "grid")
-    # The far reference node and the finger tip no longer shrink every figure to fit them.
-    assert masked.camera.metres_per_pixel < 0.8 * full.camera.metres_per_pixel
-    for t, fig in enumerate(masked.figures):
-        assert {0, 9}.isdisjoint(masked.body.segments.ravel().tolist())
-        px = masked.camera.project(fig.points, t)
-        inside = (px[:, 0] >= 0) & (px[:, 0] <= masked.camera.width) & (px[:, 1] >= 0) & (px[:, 1] <= masked.camera.height)
-        assert inside[masked.body.drawn].all() and not inside[[0, 9]].any()
-    res = render_sheet(_synthetic_input(True), scene, renderer=FakeRenderer())
-    _assert_figures_inside(res, scene.tile.background)
-
-
-def test_header_names_the_method_and_the_plot_its_score(walk_analysis_6):
-    from kaihara_kf.render import sheet
-
-    inp = sheet_input(walk_analysis_6)
-    plan = sheet.plan_sheet(inp, Scene(), "grid")
-    page = sheet.layout_page(inp, plan, Scene())
-    assert any(f"method {walk_analysis_6.selection.method}" in t.text for t in page.texts)
-    from kaihara_kf import selection
-
-    expected = getattr(selection, "SCORE_LABELS", {}).get(walk_analysis_6.selection.method,
-                                                          f"selection score ({walk_analysis_6.selection.method})")
-    assert sheet._score_title(inp) == expected
-    labelled = sheet_input(walk_analysis_6)
-    labelled.params.update(score_label="feature deviation d(p)", score_unit="m")
-    assert sheet._score_title(labelled) == "feature deviation d(p) (m)"
-
-
-def test_score_plot_is_bounded_for_any_fps_and_shows_nan(walk_analysis_6):
-    import dataclasses
-
-    from kaihara_kf.render import sheet
-
-    for fps in (1e-200, 1e-3, 1.0, 1e4):
-        assert 0 < sheet._nice_step((walk_analysis_6.poses.positions.shape[0] - 1) / fps) * 11 >= (
-            walk_analysis_6.poses.positions.shape[0] - 1) / fps
-    tiny = dataclasses.replace(sheet_input(walk_analysis_6), fps=1e-200)
-    res = render_sheet(tiny, load_scene("thumbnail"), layout="grid", renderer=FakeRenderer())  # once endless
-    assert res.png.startswith(b"\x89PNG")
-    score = np.array(walk_analysis_6.selection.score, dtype=float)
-    score[40:90] = np.nan
-    holed = dataclasses.replace(sheet_input(walk_analysis_6), score=score)
-    clean = render_sheet(sheet_input(walk_analysis_6), Scene(), renderer=FakeRenderer())
-    shown = render_sheet(holed, Scene(), renderer=FakeRenderer())
-    a, b = _png(clean), _png(shown)
-    y0 = max(t.box[3] for t in clean.tiles)
-    diff = np.abs(a[y0:].astype(int) - b[y0:].astype(int)).sum(-1) > 30
-    red = (b[y0:, :, 0].astype(int) - b[y0:, :, 2]) > 40
-    assert (diff & red).sum() > 200  # the gap is marked, not drawn as zero
-
-
 def test_stages_are_separate_and_deterministic(walk_analysis_6):
-    from kaihara_kf.render import sheet
+    from kaihara_kf.render.atlas import render_tiles
+    from kaihara_kf.render.compose import compose_tiles
+    from kaihara_kf.render.page import draw_page, layout_page
+    from kaihara_kf.render.plan import plan_sheet
+    from kaihara_kf.render.png import encode_png
 
     inp, scene = sheet_input(walk_analysis_6), Scene()
-    plan = sheet.plan_sheet(inp, scene, "grid")
+    plan = plan_sheet(inp, scene, "grid")
     r = FakeRenderer()
-    rendered = sheet.render_tiles(plan, scene, r)
+    rendered = render_tiles(plan, scene, r)
     assert r.calls == rendered.passes == 1
-    composed = sheet.compose_tiles(plan, rendered, scene)
-    page = sheet.layout_page(inp, plan, scene)
-    png, tiles = sheet.draw_page(inp, plan, composed, page, scene)
-    assert png == render_sheet(inp, scene, renderer=FakeRenderer()).png
-    assert [t.frame for t in tiles] == plan.frames.tolist()
-    # plan_tiles still unpacks for older callers.
-    body, view, figs, grounds, cam = sheet.plan_tiles(inp, scene, plan.frames)
-    assert len(figs) == len(plan.frames) and cam.metres_per_pixel == plan.camera.metres_per_pixel
+    composed = compose_tiles(plan, rendered, scene)
+    page = layout_page(inp, plan, scene)
+    rgb, tiles = draw_page(inp, plan, composed, page, scene)
+    assert rgb.shape == (page.size[1], page.size[0], 3) and rgb.dtype == np.uint8
+    result = render_sheet(inp, scene, renderer=FakeRenderer())
+    assert encode_png(rgb) == result.png
+    assert [t.frame for t in tiles] == plan.frames.tolist() and result.tiles == tiles
+    assert result.camera == plan.describe() and result.camera["tessellation"]["limb_sides"] == plan.detail.limb_sides
+    assert set(result.timings) == {"plan", "render", "compose", "layout", "draw", "png", "camera", "compose_total",
+                                   "passes"}
 
 
 def test_png_writer_is_plain_and_lossless():
-    from kaihara_kf.render.sheet import encode_png
+    from kaihara_kf.render.png import encode_png
 
     rng = np.random.default_rng(1)
     img = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)

@@ -138,7 +138,8 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
         if job.options.to_dict():
             sidecar["archive"]["options"] = job.options.to_dict()
         png = bytes(summary.png)
-        extras = gallery_extras(summary, job, scene)
+        extras, extra_fields = gallery_extras(summary, job, scene)
+        sidecar.update(extra_fields)
         return ClipResult(
             hash=job.hash, status="ok", worker=worker,
             png=png, thumb=thumbnail(png, THUMB_WIDTH), extras=extras,
@@ -165,17 +166,20 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
                       "internal_error", retry=True, seconds=seconds(), worker=worker)
 
 
-def gallery_extras(summary, job: ClipJob, scene) -> tuple[tuple[str, str, bytes], ...]:
+def gallery_extras(summary, job: ClipJob, scene) -> tuple[tuple[tuple[str, str, bytes], ...], dict]:
     """The gallery's per-clip extras (card, animated preview), from :mod:`kaihara_kf.render.preview`.
 
-    ``preview.clip_extras(analysis, renderer=, scene=)`` gives ``{suffix: bytes}`` and
-    ``preview.EXTRA_OUTPUTS`` the ``outputs`` key of each suffix.
+    Returns ``(extras, sidecar_fields)``: ``extras`` as :attr:`ClipResult.extras`
+    (suffix, ``outputs`` key, bytes); ``sidecar_fields`` ``{"card": {"frames": [...]}}``,
+    the frames on the card in time order, for the clip's sidecar (the gallery reads
+    them from there).
     """
     from ..render import preview
     from ..render.backend import get_renderer
 
-    files = preview.clip_extras(summary.analysis, renderer=get_renderer(job.backend), scene=scene)
-    return tuple((suffix, preview.EXTRA_OUTPUTS[suffix], bytes(data)) for suffix, data in files.items())
+    got = preview.clip_extras(summary.analysis, renderer=get_renderer(job.backend), scene=scene)
+    extras = tuple((suffix, preview.EXTRA_OUTPUTS[suffix], bytes(data)) for suffix, data in got.files.items())
+    return extras, {"card": {"frames": [int(f) for f in got.card_frames]}}
 
 
 def _json_default(obj):

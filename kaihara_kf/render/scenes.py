@@ -51,6 +51,7 @@ class TileStyle:
     height: int = 240
     background: RGB = (0xFF, 0xFF, 0xFF)
     margin: float = 0.07
+    min_figure_height: int = 0
 
 
 @dataclass(frozen=True)
@@ -132,6 +133,7 @@ _RULES = {
     "tile.height": ("int", 16, 4096),
     "tile.background": ("colour",),
     "tile.margin": ("float", 0.0, 0.4),
+    "tile.min_figure_height": ("int", 0, 4096),
     "figure.left": ("colour",),
     "figure.right": ("colour",),
     "figure.centre": ("colour",),

@@ -39,7 +39,7 @@ class RenderRequest:
     ----------
     figures : tuple[kaihara_kf.render.figures.Figure, ...]
         Drawn together into one image (a sheet draws all its tiles at once, each
-        figure moved to its tile's place: see ``kaihara_kf.render.sheet``).
+        figure moved to its tile's place: see :mod:`kaihara_kf.render.atlas`).
     camera : kaihara_kf.render.camera.Camera
     tile : int
         Which of ``camera.targets`` to look at.

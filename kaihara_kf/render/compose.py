@@ -1,0 +1,120 @@
+"""Finished tile pictures from the renderer's atlas: floor under, figure over, with numpy.
+
+The renderer gives premultiplied RGBA with a transparent background
+(:mod:`kaihara_kf.render.atlas`); :func:`compose_tiles` lays each figure's floor
+(:func:`kaihara_kf.render.floor.floor_layers`) over the tile background and the
+figure over that ("over", premultiplied), on the whole atlas at once. The sheet
+and the animated preview both compose here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .floor import floor_layers
+
+if TYPE_CHECKING:
+    from .atlas import RenderedTiles
+    from .plan import TilePlan
+    from .scenes import Scene
+
+__all__ = ["ComposedTiles", "compose_tiles", "filled"]
+
+
+def _rgb01(rgb) -> np.ndarray:
+    return np.asarray(rgb, dtype=np.float64) / 255.0
+
+
+def filled(height: int, width: int, rgb) -> np.ndarray:
+    """``(height, width, 3) uint8`` of one colour (one row built, then copied row by row:
+    numpy broadcasts a 3-vector over a big array ~15x slower)."""
+    row = np.tile(np.asarray(rgb, dtype=np.uint8), (max(width, 0), 1))
+    out = np.empty((height, width, 3), dtype=np.uint8)
+    out[:] = row[None]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class ComposedTiles:
+    """Finished tile pictures: floor and figure over the tile background.
+
+    Attributes
+    ----------
+    rgb : (Ha, Wa, 3) uint8
+        The atlas of :class:`RenderedTiles`, composed.
+    origins : (T, 2) int64
+        ``(x, y)`` of each tile's top-left pixel in ``rgb``.
+    figure_boxes : tuple
+        Per tile, the figure's pixel box ``(x0, y0, x1, y1)`` inside the tile, or None.
+    tile_size : tuple[int, int]
+        ``(w, h)`` of every tile.
+    """
+
+    rgb: np.ndarray
+    origins: np.ndarray
+    figure_boxes: tuple
+    tile_size: tuple
+
+    def tile(self, t: int) -> np.ndarray:
+        """``(h, w, 3) uint8`` view of tile ``t``."""
+        (ox, oy), (w, h) = self.origins[t].tolist(), self.tile_size
+        return self.rgb[oy:oy + h, ox:ox + w]
+
+
+def compose_tiles(plan: TilePlan, rendered: RenderedTiles, scene: Scene) -> ComposedTiles:
+    """Floor under, figure over (premultiplied "over"), with numpy on the whole atlas.
+
+    Only the pixels that a figure or a floor touches are computed (gathered, blended
+    in float32, scattered back); every other pixel is the tile background.
+    """
+    atlas = rendered.atlas
+    Ha, Wa = atlas.shape[:2]
+    h, w = plan.camera.height, plan.camera.width
+    rgb = filled(Ha, Wa, scene.tile.background)
+    alpha = atlas[..., 3]
+    # Figure boxes of all tiles at once from the atlas grid.
+    R, C = Ha // h, Wa // w
+    solid = (alpha > 0).reshape(R, h, C, w)
+    rows_any = solid.any(axis=3).transpose(0, 2, 1).reshape(R * C, h)
+    cols_any = solid.any(axis=1).reshape(R * C, w)
+    boxes = []
+    for ox, oy in rendered.origins.tolist():  # per tile
+        k = (oy // h) * C + ox // w
+        ys, xs = np.nonzero(rows_any[k])[0], np.nonzero(cols_any[k])[0]
+        boxes.append((int(xs[0]), int(ys[0]), int(xs[-1]) + 1, int(ys[-1]) + 1) if len(xs) else None)
+    # The floor of every tile in one atlas-sized mask (each figure's shadow placed by slicing).
+    floor = floor_layers(plan, scene)
+    touched = solid.reshape(Ha, Wa)
+    mask = None
+    if floor is not None:
+        fm, fo = floor
+        mask = np.zeros((Ha, Wa), np.float32)
+        for i, t in enumerate(plan.figure_tile.tolist()):  # per figure: one slice
+            ox, oy = rendered.origins[t].tolist()
+            x0, y0 = int(fo[i, 0]), int(fo[i, 1])
+            sx0, sy0 = max(0, x0), max(0, y0)
+            sx1, sy1 = min(w, x0 + fm.shape[2]), min(h, y0 + fm.shape[1])
+            if sx1 > sx0 and sy1 > sy0:
+                dst = mask[oy + sy0:oy + sy1, ox + sx0:ox + sx1]
+                # Overlay: several figures in one tile, the darkest shadow wins.
+                np.maximum(dst, fm[i, sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0], out=dst)
+        # A shadow fainter than half a level leaves the background byte as it is: skip it.
+        spread = float(np.abs(np.asarray(scene.floor.colour, float) - np.asarray(scene.tile.background, float)).max())
+        faint = 0.45 / max(spread * float(scene.floor.opacity), 1e-9)
+        touched = touched | (mask > faint)
+    idx = np.flatnonzero(touched)
+    bg = _rgb01(scene.tile.background).astype(np.float32)
+    if mask is None:
+        base = np.broadcast_to(bg, (len(idx), 3))
+    else:
+        a = (np.float32(scene.floor.opacity) * mask.reshape(-1)[idx])[:, None]
+        base = bg + a * (_rgb01(scene.floor.colour).astype(np.float32) - bg)
+    src = atlas.reshape(-1, 4)[idx]
+    keep = np.float32(255.0) - src[:, 3:4].astype(np.float32)  # 255 × (1 − alpha)
+    out = src[:, :3].astype(np.float32) + base * keep
+    rgb.reshape(-1, 3)[idx] = np.clip(out + np.float32(0.5), 0, 255).astype(np.uint8)
+    return ComposedTiles(rgb=rgb, origins=rendered.origins, figure_boxes=tuple(boxes), tile_size=(w, h))
+
