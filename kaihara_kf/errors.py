@@ -19,10 +19,15 @@ that says what is wrong and, where it helps, what to do next. The CLI prints
     └── NumericError(source, stage)   a stage produced non-finite or absurd values (names stage + frame)
 
 Each class also carries ``retryable`` (can the same request succeed later with the
-same input: the archive retries on it, the service's 5xx answers mean it). An error
-that an option can fix carries that option's name from :data:`kaihara_kf.options.OPTIONS`
-in ``option`` (e.g. ``"fps"``); its message is neutral (no command-line flag, no form
-field), and each shell says how to set the option in its own terms.
+same input: the archive retries exactly these, the service's 5xx answers mean it). An
+error that an option can fix carries that option's name from
+:data:`kaihara_kf.options.OPTIONS` in ``option`` (e.g. ``"fps"``); its message is
+neutral (no command-line flag, no form field), and each shell says how to set the
+option in its own terms with :func:`kaihara_kf.options.describe`: the CLI appends
+``(--fps)``, the service ``(fps=)``, the archive ``(--fps or 'fps = ...' in
+kaihara.toml)``, and a shell that does not offer the option adds nothing. A
+:class:`UsageError` about the value given for an option starts with the option's name
+(``delta: must be from 0.5 to 100000, got 0``); the shells put their spelling there.
 
 This module imports nothing.
 """

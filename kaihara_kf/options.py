@@ -1,9 +1,16 @@
-"""One source for every user-facing option: its name, type, range, choices and help.
+"""One source for every user-facing option: its name, type, range, choices, help and who offers it.
 
-The CLI builds its arguments from :data:`OPTIONS`, the service validates query
-and form fields and writes its OpenAPI schema from the same table, and the
-readers, mapping files and archive folder settings (``kaihara.toml``) parse
-units with :func:`parse_unit`. Adding an option = one :class:`Option` here.
+The CLI builds its arguments from :data:`OPTIONS` (the archive's run flags
+included), the service validates query and form fields and writes its OpenAPI
+schema from the same table, the archive's ``kaihara.toml`` keys are its ``read``
+and ``select`` options, and every shell carries one request as a
+:class:`RequestOptions`. Adding an option = one :class:`Option` here (plus a
+field of :class:`RequestOptions` for a read, select or render option; a test
+checks the two agree).
+
+Errors name options neutrally (``option="fps"``, see :mod:`kaihara_kf.errors`);
+:func:`describe` is how a shell says them: ``--fps`` on the command line, ``fps=``
+to the service, ``--fps or 'fps = ...' in kaihara.toml`` in an archive's manifest.
 
 Ranges are numeric sense, not taste: they keep input-dependent loops bounded
 (a frame rate of 1e-200 would make the score plot's tick loop endless; a δ of
@@ -15,15 +22,20 @@ This module imports nothing heavy (no numpy).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import re
+from dataclasses import dataclass, fields
 
 from .errors import UsageError
 
 __all__ = [
     "UNITS", "UNIT_ALIASES", "UNIT_WORDS", "parse_unit",
-    "UP_AXES", "LAYOUTS", "BACKENDS", "DEFAULT_BACKEND", "VIEW_PRESETS",
+    "UP_AXES", "LAYOUTS", "BACKENDS", "OFFERED_BACKENDS", "DEFAULT_BACKEND",
+    "VIEW_PRESETS", "VIEW_PATTERN", "parse_view",
     "FPS_RANGE", "WIDTH_RANGE", "COUNT_RANGE", "METRES_PER_UNIT_RANGE",
-    "Option", "OPTIONS", "option", "check_option",
+    "MAX_ADAPTIVE_COUNT", "MAX_REQUEST_COUNT",
+    "ARCHIVE_TIMEOUT_S", "ARCHIVE_MAX_BYTES", "ARCHIVE_MAX_FRAMES", "SETTINGS_FILE", "SETTINGS_GROUPS",
+    "SHELLS", "Option", "OPTIONS", "option", "names", "check_option", "RequestOptions",
+    "spelling", "describe",
 ]
 
 # --- units -------------------------------------------------------------------
@@ -55,10 +67,15 @@ METRES_PER_UNIT_RANGE = (1e-6, 1e3)
 _UNIT_HELP = "m, dm, cm, mm, in, cmu (CMU ASF units, 1/0.45 inch) or metres per file unit, e.g. 0.01"
 
 
-def parse_unit(value, *, name: str = "--unit") -> tuple[str, float]:
-    """A unit word or number -> ``(label, metres per file unit)``; :class:`UsageError` otherwise."""
+def parse_unit(value, *, name: str = "unit") -> tuple[str, float]:
+    """A unit word or number -> ``(label, metres per file unit)``; :class:`UsageError` otherwise.
+
+    ``name`` starts the message: the option's name (the shells spell it), or a
+    caller's own label (``mapping.toml: unit``), which then carries no option.
+    """
+    option = "unit" if name == "unit" else None
     if isinstance(value, bool):
-        raise UsageError(f"{name} {value!r}: use {_UNIT_HELP}")
+        raise UsageError(f"{name} {value!r}: use {_UNIT_HELP}", option=option)
     if isinstance(value, (int, float)):
         factor = float(value)
     else:
@@ -69,10 +86,11 @@ def parse_unit(value, *, name: str = "--unit") -> tuple[str, float]:
         try:
             factor = float(text)
         except ValueError:
-            raise UsageError(f"{name} {str(value)[:40]!r}: use {_UNIT_HELP}") from None
+            raise UsageError(f"{name} {str(value)[:40]!r}: use {_UNIT_HELP}", option=option) from None
     lo, hi = METRES_PER_UNIT_RANGE
     if not (math.isfinite(factor) and lo <= factor <= hi):
-        raise UsageError(f"{name} {str(value)[:40]!r}: metres per file unit must be from {lo:g} to {hi:g}")
+        raise UsageError(f"{name} {str(value)[:40]!r}: metres per file unit must be from {lo:g} to {hi:g}",
+                         option=option)
     return f"{factor:g} m/unit", factor
 
 
@@ -80,9 +98,12 @@ def parse_unit(value, *, name: str = "--unit") -> tuple[str, float]:
 
 UP_AXES: tuple[str, ...] = ("y", "z")
 LAYOUTS: tuple[str, ...] = ("grid", "strip", "overlay", "card")
-BACKENDS: tuple[str, ...] = ("osmesa", "egl")
+#: Every renderer :func:`kaihara_kf.render.backend.get_renderer` makes; ``fake`` draws
+#: stick figures without OpenGL (tests, machines without GL).
+BACKENDS: tuple[str, ...] = ("osmesa", "egl", "fake")
+#: The backends the command line offers (the OpenGL ones).
+OFFERED_BACKENDS: tuple[str, ...] = tuple(b for b in BACKENDS if b != "fake")
 DEFAULT_BACKEND = "osmesa"
-VIEW_PRESETS: tuple[str, ...] = ("auto", "front", "side", "top")
 
 #: Frames per second a clip may have (film at 1 fps to high-speed capture).
 FPS_RANGE = (1.0, 10_000.0)
@@ -90,20 +111,69 @@ FPS_RANGE = (1.0, 10_000.0)
 WIDTH_RANGE = (0.5, 100_000.0)
 #: Keyframe counts.
 COUNT_RANGE = (1, 10_000)
+#: The most keyframes the *adaptive* count picks (``selection.MAX_COUNT``): a sheet stays readable.
+MAX_ADAPTIVE_COUNT = 24
+#: The most keyframes one *service request* may ask for: a sheet of more poses is unreadable
+#: and slow (the option's range allows more for the command line; the service narrows it).
+MAX_REQUEST_COUNT = 64
+
+#: An archive run's defaults: per-clip time limit, largest file read, longest clip.
+ARCHIVE_TIMEOUT_S = 600.0  # a long capture takes seconds, not minutes
+ARCHIVE_MAX_BYTES = 256 * 1024 * 1024
+ARCHIVE_MAX_FRAMES = 1_000_000  # about 2.3 hours at 120 fps; memory grows with it
+#: The archive's per-folder settings file, and the option groups it may set.
+SETTINGS_FILE = "kaihara.toml"
+SETTINGS_GROUPS: tuple[str, ...] = ("read", "select")
+
+
+# --- the view grammar (the one parser: the renderer's camera and the service use it) ------
+
+VIEW_PRESETS: tuple[str, ...] = ("auto", "front", "side", "top")
+_NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?"
+#: A view as text (after ``strip().lower()``): a preset, or ``AZ,EL`` in degrees.
+VIEW_PATTERN = rf"^(?:{'|'.join(VIEW_PRESETS)}|{_NUMBER}\s*,\s*{_NUMBER})$"
+_VIEW_RE = re.compile(VIEW_PATTERN)
+
+
+def parse_view(text) -> tuple[str, float | None, float | None]:
+    """``'auto'|'front'|'side'|'top'|'AZ,EL'`` → ``(mode, az, el)``; :class:`UsageError` otherwise.
+
+    ``mode`` is the preset, or ``'fixed'`` for ``AZ,EL`` (elevation from -90 to 90).
+    """
+    s = str(text).strip().lower()
+    if s in VIEW_PRESETS:
+        return s, None, None
+    if not _VIEW_RE.match(s):
+        raise UsageError(f"view: expected auto, front, side, top or AZ,EL in degrees (e.g. 90,15), "
+                         f"got '{str(text)[:40]}'", option="view")
+    az, el = (float(p) for p in s.split(","))
+    if not (math.isfinite(az) and math.isfinite(el) and -90.0 <= el <= 90.0):
+        raise UsageError(f"view: elevation must be between -90 and 90 degrees, got '{str(text)[:40]}'",
+                         option="view")
+    return "fixed", az, el
 
 
 # --- the option table --------------------------------------------------------------
+
+#: Who offers options: the command line, the archive (its flags, and ``kaihara.toml``
+#: for the read and select options), the HTTP service (query and form fields).
+SHELLS: tuple[str, ...] = ("cli", "archive", "service")
+_CLI_ONLY = ("cli", "archive")  # the archive is a command: its flags are command-line flags
 
 
 @dataclass(frozen=True)
 class Option:
     """One user-facing option.
 
-    name : the Python keyword and service field (``delta``); the CLI flag is ``--name``.
+    name : the Python keyword and service field (``delta``); the CLI flag is :attr:`flag`.
     kind : 'int' | 'float' | 'str' | 'choice' | 'unit' | 'path'
-    group : 'read' | 'select' | 'render' — which stage takes it.
+    group : 'read' | 'select' | 'render' — which stage takes it — or 'run' (how an
+        archive run goes: workers, limits).
+    help : one line; ``{default}`` in it is filled from ``default`` (``{default:g}``
+        and the like work), so help never restates a constant.
     choices : allowed values for 'choice' (a callable returning them, for lazy tables).
-    minimum, maximum : inclusive range for 'int' and 'float'.
+    minimum, maximum : inclusive range for 'int' and 'float' (either may be None).
+    shells : which of :data:`SHELLS` offer it.
     """
 
     name: str
@@ -115,24 +185,34 @@ class Option:
     minimum: float | None = None
     maximum: float | None = None
     default: object = None
+    shells: tuple[str, ...] = SHELLS
 
     def allowed(self) -> tuple | None:
         c = self.choices
         return tuple(c() if callable(c) else c) if c is not None else None
 
+    @property
+    def flag(self) -> str:
+        return "--" + self.name.replace("_", "-")
+
+    def help_text(self) -> str:
+        return self.help.format(default=self.default)
+
 
 def _methods() -> tuple[str, ...]:
-    from .selection import METHODS
+    from .selection import METHODS  # lazily: the selection imports this module (its count cap)
 
     return METHODS
 
 
 OPTIONS: tuple[Option, ...] = (
-    Option("skeleton", "path", "read", "skeleton for .amc (default: SS.asf beside SS_TT.amc)", "ASF"),
+    Option("skeleton", "path", "read", "skeleton file, for a format that needs one (default: found beside the "
+           "motion, e.g. SS.asf beside SS_TT.amc)", "FILE", shells=_CLI_ONLY),
     Option("fps", "float", "read", "frame rate (AMC default 120)", "HZ", minimum=FPS_RANGE[0], maximum=FPS_RANGE[1]),
     Option("unit", "unit", "read", f"length unit: {_UNIT_HELP} (default: guessed)", "UNIT"),
     Option("up", "choice", "read", "up axis (default: detected)", choices=UP_AXES),
-    Option("mapping", "path", "read", "TOML landmark mapping file for joint names it cannot resolve", "TOML"),
+    Option("mapping", "path", "read", "TOML landmark mapping file for joint names it cannot resolve", "TOML",
+           shells=_CLI_ONLY),
     Option("method", "choice", "select", "keyframe selection method", choices=_methods),
     Option("count", "int", "select", "number of keyframes (default: adaptive)", "N",
            minimum=COUNT_RANGE[0], maximum=COUNT_RANGE[1]),
@@ -140,14 +220,26 @@ OPTIONS: tuple[Option, ...] = (
            minimum=WIDTH_RANGE[0], maximum=WIDTH_RANGE[1]),
     Option("gamma", "float", "select", "pull-back width γ in frames", "F",
            minimum=WIDTH_RANGE[0], maximum=WIDTH_RANGE[1]),
-    Option("scene", "str", "render", "render preset: default, thumbnail, paper, card or a .toml file", "NAME|PATH",
-           default="default"),
+    Option("scene", "str", "render", "render preset: a name in scenes/ (default, thumbnail, card, ...) "
+           "or a .toml file", "NAME|PATH", default="default"),
     Option("layout", "choice", "render", "grid: keyframes above evenly spaced frames; strip: one or two rows; "
            "overlay: one image along the path of travel; card: the 6 most important poses "
-           "(default: the scene's)", choices=LAYOUTS),
+           "(default: the scene's)", choices=LAYOUTS, shells=("cli", "service")),
     Option("view", "str", "render", "camera: auto (chosen from the motion), front, side, top or "
-           "azimuth,elevation in degrees", "auto|front|side|top|AZ,EL", default="auto"),
-    Option("backend", "choice", "render", f"offscreen OpenGL (default {DEFAULT_BACKEND})", choices=BACKENDS),
+           "azimuth,elevation in degrees", "auto|front|side|top|AZ,EL", default="auto", shells=("cli", "service")),
+    Option("backend", "choice", "render", f"offscreen OpenGL (default {DEFAULT_BACKEND})", choices=OFFERED_BACKENDS,
+           shells=_CLI_ONLY),
+    # How an archive run goes (flags of `archive`, not kaihara.toml keys).
+    Option("workers", "int", "run", "local worker processes (default: one per core)", "N", minimum=1,
+           shells=_CLI_ONLY),
+    Option("scheduler", "str", "run", "existing Dask scheduler, e.g. tcp://127.0.0.1:8786", "ADDRESS",
+           shells=_CLI_ONLY),
+    Option("timeout", "float", "run", "per-clip time limit in seconds; past it the clip fails alone "
+           "(default {default:g})", "S", minimum=1e-3, default=ARCHIVE_TIMEOUT_S, shells=_CLI_ONLY),
+    Option("max_mb", "float", "run", "largest motion or skeleton file read, in MB (default {default:g})", "MB",
+           minimum=1e-6, default=ARCHIVE_MAX_BYTES / (1024 * 1024), shells=_CLI_ONLY),
+    Option("max_frames", "int", "run", "most frames a clip may have, checked while reading (default {default:,})",
+           "N", minimum=1, default=ARCHIVE_MAX_FRAMES, shells=_CLI_ONLY),
 )
 
 _BY_NAME = {o.name: o for o in OPTIONS}
@@ -157,16 +249,24 @@ def option(name: str) -> Option:
     return _BY_NAME[name]
 
 
+def names(*groups: str) -> tuple[str, ...]:
+    """The names of the options of ``groups``, in table order."""
+    return tuple(o.name for o in OPTIONS if o.group in groups)
+
+
 def check_option(name: str, value, *, label: str | None = None):
     """Convert and range-check one option value (text or Python); ``None`` passes through.
 
-    ``label`` is how the message names the option (``--delta`` in the CLI, ``delta``
-    in the service); the message is one line saying what is allowed.
+    The message is one line saying what is allowed, starting with the option's name
+    (which the shells spell their way, see :func:`describe`) and carrying
+    ``option=name``. A caller that names the option its own way passes ``label``
+    (``sub/kaihara.toml: fps``); that message starts with the label and carries no
+    option, since it already says where to fix it.
     """
     if value is None:
         return None
     opt = _BY_NAME[name]
-    label = label or name
+    err = _Raiser(label or name, None if label else name)
     text = value if isinstance(value, str) else None
     if opt.kind == "int":
         try:
@@ -174,32 +274,140 @@ def check_option(name: str, value, *, label: str | None = None):
                 raise ValueError
             v = int(value.strip()) if text is not None else int(value)
         except (ValueError, TypeError, OverflowError):
-            raise UsageError(f"{label}: expected a whole number, got '{str(value)[:40]}'") from None
-        return _in_range(opt, label, v)
+            raise err(f"expected a whole number, got '{str(value)[:40]}'") from None
+        return _in_range(opt, err, v)
     if opt.kind == "float":
         try:
             if isinstance(value, bool):
                 raise ValueError
             v = float(value)
         except (ValueError, TypeError, OverflowError):
-            raise UsageError(f"{label}: expected a number, got '{str(value)[:40]}'") from None
+            raise err(f"expected a number, got '{str(value)[:40]}'") from None
         if not math.isfinite(v):
-            raise UsageError(f"{label}: must be a finite number, got '{str(value)[:40]}'")
-        return _in_range(opt, label, v)
+            raise err(f"must be a finite number, got '{str(value)[:40]}'")
+        return _in_range(opt, err, v)
     if opt.kind == "choice":
         allowed = opt.allowed()
         v = str(value).strip().lower()
         if v not in allowed:
-            raise UsageError(f"{label}: '{str(value)[:40]}' is not one of {', '.join(allowed)}")
+            raise err(f"'{str(value)[:40]}' is not one of {', '.join(allowed)}")
         return v
     if opt.kind == "unit":
-        parse_unit(value, name=label)
+        parse_unit(value, name=label or name)
         return value
     return str(value)
 
 
-def _in_range(opt: Option, label: str, v):
+@dataclass(frozen=True)
+class _Raiser:
+    label: str
+    option: str | None
+
+    def __call__(self, detail: str) -> UsageError:
+        return UsageError(f"{self.label}: {detail}", option=self.option)
+
+
+def _in_range(opt: Option, err: _Raiser, v):
     lo, hi = opt.minimum, opt.maximum
     if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise UsageError(f"{label}: must be from {lo:g} to {hi:g}, got {v:g}")
+        if hi is None:
+            raise err(f"must be at least {lo:g}, got {v:g}")
+        if lo is None:
+            raise err(f"must be at most {hi:g}, got {v:g}")
+        raise err(f"must be from {lo:g} to {hi:g}, got {v:g}")
     return v
+
+
+# --- one request ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RequestOptions:
+    """The read, select and render options of one request, as every shell carries them.
+
+    One field per ``read``/``select``/``render`` option of :data:`OPTIONS` (a test
+    checks they agree); ``None`` means "the file's own value, or the library's default".
+    ``skeleton`` is a path on the command line; the archive and the service send the
+    skeleton's bytes beside the motion instead and leave it None. ``mapping`` is an
+    absolute path in the archive.
+    """
+
+    skeleton: str | None = None
+    fps: float | None = None
+    unit: str | float | None = None
+    up: str | None = None
+    mapping: str | None = None
+    method: str | None = None
+    count: int | None = None
+    delta: float | None = None
+    gamma: float | None = None
+    scene: str | None = None
+    layout: str | None = None
+    view: str | None = None
+    backend: str | None = None
+
+    @classmethod
+    def checked(cls, values: dict | None = None, **more) -> "RequestOptions":
+        """Options from ``{name: value}`` (text or Python), each through :func:`check_option`."""
+        given = {**(values or {}), **more}
+        unknown = sorted(set(given) - {f.name for f in fields(cls)})
+        if unknown:
+            raise UsageError(f"unknown option(s) {', '.join(unknown)}; known: {', '.join(f.name for f in fields(cls))}")
+        return cls(**{k: check_option(k, v) for k, v in given.items()})
+
+    def of(self, *groups: str, skip: tuple[str, ...] = ()) -> dict:
+        """``{name: value}`` of the options of ``groups`` (keywords for the pipeline's calls).
+
+        A render option left None takes its table default (``scene='default'``,
+        ``view='auto'``), as the pipeline's render calls expect.
+        """
+        out = {}
+        for name in names(*groups):
+            if name in skip:
+                continue
+            value = getattr(self, name)
+            out[name] = _BY_NAME[name].default if value is None and _BY_NAME[name].group == "render" else value
+        return out
+
+    def to_dict(self) -> dict:
+        """The options that are set (for the archive's manifest and hash)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+
+
+# --- how a shell says an option --------------------------------------------------------
+
+
+def spelling(name: str, shell: str) -> str | None:
+    """How ``shell`` (one of :data:`SHELLS`) sets option ``name``; None where it does not offer it.
+
+    ``cli``: ``--fps``; ``service``: ``fps=`` (a query or form field); ``archive``:
+    ``--fps``, and for the options a ``kaihara.toml`` may set, ``or 'fps = ...' in kaihara.toml``.
+    """
+    opt = _BY_NAME.get(name)
+    if opt is None or shell not in opt.shells:
+        return None
+    if shell == "service":
+        return f"{name}="
+    if shell == "archive" and opt.group in SETTINGS_GROUPS:
+        return f"{opt.flag} or '{name} = ...' in {SETTINGS_FILE}"
+    return opt.flag
+
+
+def describe(exc: BaseException, shell: str) -> str:
+    """An error's message as ``shell`` shows it: the option that fixes it in that shell's terms.
+
+    A :class:`UsageError` whose message starts with its option's name is about the
+    value given (``delta: must be from 0.5 to 100000``): the name becomes the shell's
+    (``--delta: ...``). Any other error that names an option gets how to set it
+    appended (``...; give the frame rate (--fps)``). A shell that does not offer the
+    option shows the neutral message.
+    """
+    text = str(exc)
+    name = getattr(exc, "option", None)
+    how = spelling(name, shell) if name else None
+    if how is None:
+        return text
+    if isinstance(exc, UsageError) and text.startswith(name) and text[len(name):len(name) + 1] in (":", " "):
+        label = name if shell == "service" else _BY_NAME[name].flag
+        return label + text[len(name):]
+    return f"{text} ({how})"

@@ -49,12 +49,11 @@ from functools import cached_property
 
 import numpy as np
 
-from ..errors import UsageError
+from ..options import parse_view  # the one view grammar; the service checks views with it too
 
 __all__ = ["View", "Camera", "parse_view", "facing_directions", "choose_view", "frame_tiles"]
 
 UP = np.array([0.0, 1.0, 0.0])
-_PRESETS = ("auto", "front", "side", "top")
 
 
 @dataclass(frozen=True)
@@ -84,23 +83,6 @@ class View:
     def to_dict(self) -> dict:
         return {"mode": self.mode, "azimuth_deg": round(self.azimuth, 4),
                 "elevation_deg": round(self.elevation, 4), "reason": self.reason}
-
-
-def parse_view(text) -> tuple[str, float | None, float | None]:
-    """``'auto'|'front'|'side'|'top'|'AZ,EL'`` → ``(mode, az, el)``; raises UsageError."""
-    s = str(text).strip().lower()
-    if s in _PRESETS:
-        return s, None, None
-    parts = s.split(",")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        az, el = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise UsageError(f"--view: expected auto, front, side, top or AZ,EL in degrees (e.g. 90,15), got '{text}'") from None
-    if not (math.isfinite(az) and math.isfinite(el) and -90.0 <= el <= 90.0):
-        raise UsageError(f"--view: elevation must be between -90 and 90 degrees, got '{text}'")
-    return "fixed", az, el
 
 
 def _azimuth_of(direction) -> float:

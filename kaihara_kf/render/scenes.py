@@ -33,59 +33,68 @@ FLOORS = ("shadow", "grid", "none")
 RGB = tuple  # (r, g, b) ints 0..255
 
 
+def _key(default, kind: str, *rule):
+    """One scene key, declared once: its default (as in ``scenes/default.toml``) and its rule.
+
+    kind : 'int' or 'float' (then the inclusive lo, hi), 'bool', 'colour', or 'choice'
+    (then the allowed values).
+    """
+    return field(default=default, metadata={"rule": (kind, *rule)})
+
+
 @dataclass(frozen=True)
 class SheetStyle:
-    layout: str = "grid"
-    background: RGB = (0xF3, 0xF2, 0xEE)
-    columns: int = 8
-    padding: int = 10
-    header: bool = True
-    plot: bool = True
-    plot_height: int = 132
-    uniform_row: bool = True
+    layout: str = _key("grid", "choice", LAYOUTS)
+    background: RGB = _key((0xF3, 0xF2, 0xEE), "colour")
+    columns: int = _key(8, "int", 0, 64)
+    padding: int = _key(10, "int", 0, 200)
+    header: bool = _key(True, "bool")
+    plot: bool = _key(True, "bool")
+    plot_height: int = _key(132, "int", 24, 1000)
+    uniform_row: bool = _key(True, "bool")
 
 
 @dataclass(frozen=True)
 class TileStyle:
-    width: int = 176
-    height: int = 240
-    background: RGB = (0xFF, 0xFF, 0xFF)
-    margin: float = 0.07
+    width: int = _key(176, "int", 16, 4096)
+    height: int = _key(240, "int", 16, 4096)
+    background: RGB = _key((0xFF, 0xFF, 0xFF), "colour")
+    margin: float = _key(0.07, "float", 0.0, 0.4)
 
 
 @dataclass(frozen=True)
 class FigureStyle:
-    left: RGB = (0x2B, 0x6C, 0xC4)
-    right: RGB = (0xE4, 0x6B, 0x28)
-    centre: RGB = (0x8D, 0x8D, 0x8D)
-    radius: float = 0.02
-    joint_scale: float = 1.08
-    head_scale: float = 0.058
+    left: RGB = _key((0x2B, 0x6C, 0xC4), "colour")
+    right: RGB = _key((0xE4, 0x6B, 0x28), "colour")
+    centre: RGB = _key((0x8D, 0x8D, 0x8D), "colour")
+    radius: float = _key(0.02, "float", 0.002, 0.2)
+    joint_scale: float = _key(1.08, "float", 0.5, 4.0)
+    head_scale: float = _key(0.058, "float", 0.0, 0.3)
 
 
 @dataclass(frozen=True)
 class LightStyle:
-    ambient: float = 0.45
-    key: float = 3.2
-    fill: float = 1.4
+    ambient: float = _key(0.45, "float", 0.0, 1.0)
+    key: float = _key(3.2, "float", 0.0, 50.0)
+    fill: float = _key(1.4, "float", 0.0, 50.0)
 
 
 @dataclass(frozen=True)
 class FloorStyle:
-    kind: str = "shadow"
-    colour: RGB = (0, 0, 0)
-    opacity: float = 0.28
+    kind: str = _key("shadow", "choice", FLOORS)
+    colour: RGB = _key((0, 0, 0), "colour")
+    opacity: float = _key(0.28, "float", 0.0, 1.0)
 
 
 @dataclass(frozen=True)
 class CameraStyle:
-    elevation: float = 14.0
+    elevation: float = _key(14.0, "float", -89.0, 89.0)
 
 
 @dataclass(frozen=True)
 class LabelStyle:
-    size: int = 13
-    colour: RGB = (0x30, 0x30, 0x30)
+    size: int = _key(13, "int", 6, 96)
+    colour: RGB = _key((0x30, 0x30, 0x30), "colour")
 
 
 @dataclass(frozen=True)
@@ -115,39 +124,10 @@ class Scene:
 
 # --- validation -----------------------------------------------------------------
 
-_TABLES = {"sheet": SheetStyle, "tile": TileStyle, "figure": FigureStyle, "lights": LightStyle,
-           "floor": FloorStyle, "camera": CameraStyle, "labels": LabelStyle}
-
-# (kind, lo, hi) per key; kinds: int, float, bool, colour, choice tuple
-_RULES = {
-    "sheet.layout": ("choice", LAYOUTS),
-    "sheet.background": ("colour",),
-    "sheet.columns": ("int", 0, 64),
-    "sheet.padding": ("int", 0, 200),
-    "sheet.header": ("bool",),
-    "sheet.plot": ("bool",),
-    "sheet.plot_height": ("int", 24, 1000),
-    "sheet.uniform_row": ("bool",),
-    "tile.width": ("int", 16, 4096),
-    "tile.height": ("int", 16, 4096),
-    "tile.background": ("colour",),
-    "tile.margin": ("float", 0.0, 0.4),
-    "figure.left": ("colour",),
-    "figure.right": ("colour",),
-    "figure.centre": ("colour",),
-    "figure.radius": ("float", 0.002, 0.2),
-    "figure.joint_scale": ("float", 0.5, 4.0),
-    "figure.head_scale": ("float", 0.0, 0.3),
-    "lights.ambient": ("float", 0.0, 1.0),
-    "lights.key": ("float", 0.0, 50.0),
-    "lights.fill": ("float", 0.0, 50.0),
-    "floor.kind": ("choice", FLOORS),
-    "floor.colour": ("colour",),
-    "floor.opacity": ("float", 0.0, 1.0),
-    "camera.elevation": ("float", -89.0, 89.0),
-    "labels.size": ("int", 6, 96),
-    "labels.colour": ("colour",),
-}
+# The tables and their keys' rules, read from the dataclasses above (each key declared once).
+_TABLES = {f.name: f.default_factory for f in dataclasses.fields(Scene) if f.name != "name"}
+_RULES = {f"{table}.{key.name}": key.metadata["rule"]
+          for table, cls in _TABLES.items() for key in dataclasses.fields(cls)}
 
 _HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
 

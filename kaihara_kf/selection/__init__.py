@@ -55,6 +55,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..model import Selection
+from ..options import MAX_ADAPTIVE_COUNT as MAX_COUNT  # the adaptive cap: options.py holds every count cap
 
 __all__ = [
     "METHODS",
@@ -100,7 +101,6 @@ STOP_FRACTION = 0.03
 # every method
 MIN_COUNT = 3
 MIN_PER_SECOND = 1.5
-MAX_COUNT = 24
 # cover
 #: Adaptive count: root-mean-square point error (metres) the keyframes must interpolate the clip to.
 COVER_TOLERANCE_M = 0.03
@@ -748,7 +748,7 @@ def select_keyframes(values: np.ndarray, *, count: int | None = None, delta: flo
     active = np.flatnonzero(weight > 0)
     warnings: tuple[str, ...] = ()
     if given_widths:
-        warnings += (f"delta and gamma apply to --method kaihara only; method {method} does not use them",)
+        warnings += (f"delta and gamma apply to method kaihara only; method {method} does not use them",)
     signal = signal if signal.ndim == 3 else signal[:, :, None]
     sums = _centred_sums(signal, active, weight)
     if count is None:

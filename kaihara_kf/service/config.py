@@ -5,14 +5,16 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from ..options import MAX_REQUEST_COUNT
+
 __all__ = ["DEFAULT_MAX_UPLOAD_BYTES", "DEFAULT_MAX_FRAMES", "DEFAULT_TIMEOUT_S", "MAX_COUNT", "ServiceConfig"]
 
 DEFAULT_MAX_UPLOAD_BYTES = 50 * 1024 * 1024
 DEFAULT_MAX_FRAMES = 100_000
 DEFAULT_TIMEOUT_S = 120.0
-#: Keyframes one request may ask for: a sheet of more poses is unreadable and slow
-#: (the option table allows more for the CLI; the service narrows it).
-MAX_COUNT = 64
+#: Keyframes one request may ask for (:data:`kaihara_kf.options.MAX_REQUEST_COUNT`; the
+#: adaptive count's own cap is another number, ``selection.MAX_COUNT``).
+MAX_COUNT = MAX_REQUEST_COUNT
 LOG_FORMATS = ("text", "json")
 
 

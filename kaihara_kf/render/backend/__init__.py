@@ -25,10 +25,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ...errors import UsageError
+from ...options import BACKENDS  # the one list of backends (the CLI offers the GL ones)
 
 __all__ = ["BACKENDS", "RenderRequest", "Renderer", "FakeRenderer", "get_renderer", "release_renderers"]
-
-BACKENDS = ("osmesa", "egl", "fake")
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,7 +126,8 @@ def get_renderer(backend: str | None = None) -> Renderer:
     """The process-wide renderer for ``backend`` (``osmesa`` by default), made on first use."""
     global _ATEXIT, _PID
     if backend is not None and backend not in BACKENDS:
-        raise UsageError(f"unknown render backend '{backend}'; choose one of {', '.join(BACKENDS)}")
+        raise UsageError(f"backend '{backend}': unknown render backend; choose one of {', '.join(BACKENDS)}",
+                         option="backend")
     with _LOCK:
         if os.getpid() != _PID:
             # A forked child (e.g. a worker pool) must not share its parent's GL

@@ -28,9 +28,9 @@ __all__ = ["PLATFORMS", "resolve_platform", "PyrenderRenderer"]
 
 PLATFORMS = ("osmesa", "egl")
 _INSTALL = {
-    "osmesa": "install the OSMesa library (Debian/Ubuntu: apt-get install libosmesa6) or try --backend egl",
+    "osmesa": "install the OSMesa library (Debian/Ubuntu: apt-get install libosmesa6) or try the egl backend",
     "egl": "install Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) "
-           "or use --backend osmesa",
+           "or try the osmesa backend",
 }
 #: ``mesh.vert`` (pyrender's) and ``mesh.frag`` (specialised) for the sheet's draws.
 SHADER_DIR = Path(__file__).resolve().parent / "shaders"
@@ -51,7 +51,7 @@ def resolve_platform(backend: str | None) -> str:
     if env and env != backend:
         raise RenderBackendError(
             f"PYOPENGL_PLATFORM={env} conflicts with the requested backend {backend}: "
-            f"unset PYOPENGL_PLATFORM or pass --backend {env}")
+            f"unset PYOPENGL_PLATFORM or choose the {env} backend", option="backend")
     if _loaded_platform and _loaded_platform != backend:
         raise RenderBackendError(
             f"OpenGL is already loaded for {_loaded_platform} in this process; "
@@ -87,9 +87,9 @@ def _import_pyrender(platform: str):
         if getattr(exc, "name", "") in ("pyrender", "OpenGL", "trimesh"):
             raise RenderBackendError(
                 f"rendering needs the 'render' extra: pip install 'kaihara_kf[render]' ({exc.name} is missing)") from None
-        raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}") from None
+        raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from None
     except Exception:  # PyOpenGL raises assorted errors when the shared library is absent
-        raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}") from None
+        raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from None
     return pyrender
 
 
@@ -220,7 +220,7 @@ class PyrenderRenderer:
         except Exception as exc:
             raise RenderBackendError(
                 f"cannot create an offscreen OpenGL context with {platform} ({type(exc).__name__}): "
-                f"{_INSTALL[platform]}") from None
+                f"{_INSTALL[platform]}", option="backend") from None
 
     def _material(self, rgb):
         key = tuple(round(c, 6) for c in rgb)
