@@ -89,7 +89,7 @@ def _check_landmarks(poses: Poses) -> None:
     if missing:
         raise MappingError(poses.source or None, None,
                            f"skeleton has no point for landmark(s) {', '.join(missing)}; "
-                           "pass a mapping file with --mapping")
+                           "give a landmark mapping file", option="mapping")
 
 
 def compute_features(poses: Poses) -> FeatureMatrix:

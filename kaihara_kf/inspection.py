@@ -11,6 +11,14 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .calibration import calibration_warning, detect_calibration_frames
+from .errors import MappingError, UsageError
+from .io import format_for
+from .io.mapping import choose
+from .kinematics import forward_kinematics
+from .options import UNITS
+from .pipeline import load_clip
+
 __all__ = ["Inspection", "inspect_clip", "inspect_file", "format_inspection"]
 
 
@@ -50,8 +58,6 @@ class Inspection:
 
 
 def _unit_label(factor: float) -> str:
-    from .options import UNITS
-
     for word, value in UNITS.items():
         if abs(value - factor) <= 1e-12 * max(value, factor):
             return word
@@ -59,9 +65,6 @@ def _unit_label(factor: float) -> str:
 
 
 def _resolved_by(clip, mapping) -> str:
-    from .errors import MappingError
-    from .io.mapping import choose
-
     if mapping:
         return f"user mapping {mapping}"
     sk = clip.skeleton
@@ -87,9 +90,6 @@ def _resolved_by(clip, mapping) -> str:
 
 def inspect_clip(clip, *, mapping=None) -> Inspection:
     """Resolve everything for a read :class:`~kaihara_kf.model.Clip` (runs kinematics once)."""
-    from .calibration import calibration_warning, detect_calibration_frames
-    from .kinematics import forward_kinematics
-
     sk = clip.skeleton
     poses = forward_kinematics(clip)
     body = poses.body if poses.body is not None else np.ones(sk.n_points, dtype=bool)
@@ -99,7 +99,7 @@ def inspect_clip(clip, *, mapping=None) -> Inspection:
     warnings = list(clip.warnings)
     if calibration:
         warnings.append(calibration_warning(clip.name, calibration))
-    fmt = "ASF/AMC" if sk.convention == "asf" else "BVH"
+    fmt = _format_label(clip)
     return Inspection(
         clip=clip.name, source=str(clip.source), format=fmt, frames=clip.n_frames, fps=float(clip.fps),
         duration_s=round(clip.n_frames / clip.fps, 6), unit=_unit_label(sk.length_to_metres),
@@ -115,10 +115,17 @@ def inspect_clip(clip, *, mapping=None) -> Inspection:
 
 def inspect_file(motion, skeleton=None, *, fps=None, unit=None, up=None, mapping=None) -> Inspection:
     """Read ``motion`` (and its skeleton) with the usual options and inspect it."""
-    from .pipeline import load_clip
-
     clip = load_clip(motion, skeleton, fps=fps, unit=unit, up=up, mapping=mapping)
     return inspect_clip(clip, mapping=mapping)
+
+
+def _format_label(clip) -> str:
+    """The format's short name from :data:`kaihara_kf.io.FORMATS` (by the source's suffix)."""
+    try:
+        fmt = format_for(clip.source or "")
+    except UsageError:  # a clip built in memory: no file name
+        return clip.skeleton.convention.upper()
+    return fmt.label or fmt.suffix.lstrip(".").upper()
 
 
 def format_inspection(info: Inspection, max_names: int = 12) -> str:

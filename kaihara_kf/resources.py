@@ -12,6 +12,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .errors import UsageError
+from .io import motion_suffixes
+
 __all__ = ["scenes_dir", "assets_dir", "SAMPLE_CLIPS", "sample_path", "sample_paths"]
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
@@ -24,7 +27,7 @@ SAMPLE_CLIPS: tuple[str, ...] = ("sample_01", "sample_02", "sample_03")
 def _data_dir(top_level: str, package: str) -> Path:
     if (_CHECKOUT / "pyproject.toml").is_file() and (_CHECKOUT / top_level).is_dir():
         return _CHECKOUT / top_level
-    from importlib.resources import files
+    from importlib.resources import files  # only in an installed wheel (and a sixth of the package's import time)
 
     # The data folders have no __init__.py: ask for the package's own files, since
     # files() of a namespace package is a MultiplexedPath, not a folder.
@@ -44,16 +47,20 @@ def assets_dir() -> Path:
 
 
 def sample_path(name: str = "sample_01") -> Path:
-    """Path of one sample clip's motion file; its skeleton ``sample.asf`` lies beside it.
+    """Path of one sample clip's motion file (any format of :data:`kaihara_kf.io.FORMATS`; the
+    sample's are ``.amc``, their skeleton ``sample.asf`` beside them).
 
     >>> sample_path().name
     'sample_01.amc'
     """
-    from .errors import UsageError
-
     if name not in SAMPLE_CLIPS:
         raise UsageError(f"no sample clip named '{name}'; choose one of {', '.join(SAMPLE_CLIPS)}")
-    return assets_dir() / f"{name}.amc"
+    folder = assets_dir()
+    for suffix in motion_suffixes():
+        if (folder / f"{name}{suffix}").is_file():
+            return folder / f"{name}{suffix}"
+    raise UsageError(f"the sample clip {name} is missing from {folder}: reinstall kaihara_kf "
+                     f"(pip install --force-reinstall kaihara_kf)")
 
 
 def sample_paths() -> tuple[Path, ...]:

@@ -10,7 +10,12 @@ Adding a format = one module exposing ::
     read_bytes(data: bytes, name: str, skeleton: bytes | None,
                skeleton_name: str | None, options: ReadOptions) -> Clip
 
-plus one :class:`Format` entry in :data:`FORMATS`.
+plus one :class:`Format` entry in :data:`FORMATS`. Everything else that knows
+formats asks this module: which names are motions (:func:`is_motion`,
+:func:`motion_suffixes`), which are skeletons (:func:`skeleton_suffixes`), what a
+motion needs (:func:`format_for`), which motions a skeleton serves
+(:func:`motions_using`), and how to say it to a user (:func:`formats_text`). The
+table is read when asked, so a format registered at run time is seen everywhere.
 """
 
 from __future__ import annotations
@@ -22,11 +27,13 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import InputError, UsageError
+from ..options import FPS_RANGE
 from ._text import ReadLimitError, check_size, read_file
 
 __all__ = [
     "ReadOptions", "Format", "FORMATS", "MOTION_SUFFIXES", "ReadLimitError",
     "read_motion", "read_motion_bytes", "companion_skeletons", "find_skeleton", "format_for",
+    "is_motion", "motion_suffixes", "skeleton_suffixes", "motions_using", "formats_text",
 ]
 
 
@@ -51,6 +58,12 @@ class ReadOptions:
     mapping: str | None = None
     max_bytes: int | None = None
     max_frames: int | None = None
+
+    @classmethod
+    def of(cls, request, *, max_bytes: int | None = None, max_frames: int | None = None) -> "ReadOptions":
+        """The reader's part of a :class:`kaihara_kf.options.RequestOptions`, with the limits."""
+        return cls(fps=request.fps, unit=request.unit, up=request.up, mapping=request.mapping,
+                   max_bytes=max_bytes, max_frames=max_frames)
 
 
 def _stem_prefix_companions(motion: Path, suffix: str) -> list[Path]:
@@ -82,6 +95,7 @@ class Format:
 
     suffix : the motion file's suffix, lower case (``.amc``).
     description : the format's name in messages.
+    label : its short name (``ASF/AMC``), as ``inspect`` reports it.
     module : the reader module; its ``read_bytes`` (signature in the module doc)
         is imported only when used.
     skeleton_suffix : suffix of the separate skeleton file the motion needs, or
@@ -93,6 +107,7 @@ class Format:
     suffix: str
     description: str
     module: str
+    label: str = ""
     skeleton_suffix: str | None = None
     companions: Callable[[Path, str], list[Path]] | None = None
 
@@ -109,27 +124,66 @@ class Format:
 
 #: suffix -> format; the one table (motion suffixes, skeleton rule, reader).
 FORMATS: dict[str, Format] = {
-    ".amc": Format(".amc", "Acclaim motion (with an .asf skeleton)", "kaihara_kf.io.asfamc",
+    ".amc": Format(".amc", "Acclaim motion (with an .asf skeleton)", "kaihara_kf.io.asfamc", "ASF/AMC",
                    skeleton_suffix=".asf", companions=_stem_prefix_companions),
-    ".bvh": Format(".bvh", "Biovision hierarchy", "kaihara_kf.io.bvh"),
+    ".bvh": Format(".bvh", "Biovision hierarchy", "kaihara_kf.io.bvh", "BVH"),
 }
 
-MOTION_SUFFIXES: tuple[str, ...] = tuple(FORMATS)
+
+def __getattr__(name: str):
+    # MOTION_SUFFIXES is read from the table when asked (PEP 562), never a stale copy.
+    if name == "MOTION_SUFFIXES":
+        return motion_suffixes()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def motion_suffixes() -> tuple[str, ...]:
+    """The motion suffixes of :data:`FORMATS`, lower case (``('.amc', '.bvh')``)."""
+    return tuple(FORMATS)
+
+
+def skeleton_suffixes() -> tuple[str, ...]:
+    """The suffixes of separate skeleton files some formats need (``('.asf',)``)."""
+    return tuple(dict.fromkeys(f.skeleton_suffix for f in FORMATS.values() if f.skeleton_suffix))
 
 
 def _base(name) -> str:
     return str(name).replace("\\", "/").rsplit("/", 1)[-1]
 
 
+def _suffix(name) -> str:
+    return os.path.splitext(_base(name))[1].lower()
+
+
+def is_motion(name) -> bool:
+    """Whether a file name has a motion suffix of :data:`FORMATS` (any case)."""
+    return _suffix(name) in FORMATS
+
+
+def formats_text(sep: str = ", ") -> str:
+    """The motion suffixes for messages and help (``.amc, .bvh``)."""
+    return sep.join(FORMATS)
+
+
 def format_for(name) -> Format:
     """The :class:`Format` of a file name by its suffix; :class:`UsageError` if unknown."""
     base = _base(name)
-    suffix = os.path.splitext(base)[1].lower()
+    suffix = _suffix(name)
     fmt = FORMATS.get(suffix)
     if fmt is None:
         raise UsageError(f"{base or '<motion>'}: unknown motion format '{suffix or '(none)'}'; "
                          f"known: {', '.join(sorted(FORMATS))}")
     return fmt
+
+
+def _check_skeleton_name(fmt: Format, motion_name, skeleton_name) -> None:
+    """The one skeleton rule: a format that needs one takes its own suffix; others take none."""
+    if not fmt.needs_skeleton:
+        raise UsageError(f"{_base(motion_name)} carries its own skeleton; no separate skeleton is read "
+                         f"for a {fmt.suffix} file", option="skeleton")
+    if _suffix(skeleton_name) != fmt.skeleton_suffix:
+        raise UsageError(f"{_base(skeleton_name)}: a {fmt.suffix} motion needs a {fmt.skeleton_suffix} skeleton",
+                         option="skeleton")
 
 
 def companion_skeletons(motion_path) -> list[Path]:
@@ -138,6 +192,27 @@ def companion_skeletons(motion_path) -> list[Path]:
     if fmt.companions is None or fmt.skeleton_suffix is None:
         return []
     return list(fmt.companions(Path(motion_path), fmt.skeleton_suffix))
+
+
+def motions_using(skeleton_path) -> list[Path]:
+    """The motion files beside a skeleton whose companion rule finds that skeleton, sorted."""
+    skeleton = Path(skeleton_path)
+    wanted = os.path.realpath(skeleton)
+    try:
+        entries = sorted(e.name for e in os.scandir(skeleton.parent or "."))
+    except OSError:
+        return []
+    out = []
+    for name in entries:
+        fmt = FORMATS.get(_suffix(name))
+        if fmt is None or fmt.skeleton_suffix != _suffix(skeleton):
+            continue
+        try:
+            if os.path.realpath(find_skeleton(skeleton.with_name(name))) == wanted:
+                out.append(skeleton.with_name(name))
+        except UsageError:
+            continue
+    return out
 
 
 def find_skeleton(motion_path) -> Path:
@@ -167,18 +242,16 @@ def find_skeleton(motion_path) -> Path:
         shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
         folder = f"the folder has {len(others)} {suffix} files ({shown}), so none is assumed"
     raise UsageError(f"{motion.name}: no skeleton given; {tried} not found in {motion.parent}, and {folder}; "
-                     f"pass --skeleton {suffix[1:].upper()}")
+                     f"name its {suffix} skeleton", option="skeleton")
 
 
 def _check_options(options: ReadOptions) -> ReadOptions:
     """Range checks the readers rely on (the CLI and service check too; this is the floor)."""
-    from ..options import FPS_RANGE
-
     if options.fps is not None:
         lo, hi = FPS_RANGE
         fps = options.fps
         if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not lo <= fps <= hi:
-            raise UsageError(f"--fps {str(fps)[:40]}: must be from {lo:g} to {hi:g}")
+            raise UsageError(f"fps {str(fps)[:40]}: must be from {lo:g} to {hi:g}", option="fps")
     for field in ("max_bytes", "max_frames"):
         value = getattr(options, field)
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
@@ -200,17 +273,13 @@ def read_motion_bytes(data: bytes, name: str, *, skeleton: bytes | None = None,
     options = _check_options(options or ReadOptions())
     fmt = format_for(name)
     check_size(_base(name), len(data), options.max_bytes)
-    if fmt.needs_skeleton:
-        suffix = fmt.skeleton_suffix or ""
-        if skeleton is None:
-            raise UsageError(f"{_base(name)}: a {fmt.suffix} motion needs its {suffix} "
-                             f"skeleton; none was given")
-        skeleton_name = skeleton_name or os.path.splitext(str(name))[0] + suffix
-        if os.path.splitext(skeleton_name)[1].lower() != suffix:
-            raise UsageError(f"{_base(skeleton_name)}: a {fmt.suffix} motion needs a {suffix} skeleton")
+    if fmt.needs_skeleton and skeleton is None:
+        raise UsageError(f"{_base(name)}: a {fmt.suffix} motion needs its {fmt.skeleton_suffix} "
+                         f"skeleton; none was given", option="skeleton")
+    if skeleton is not None:
+        skeleton_name = skeleton_name or os.path.splitext(str(name))[0] + (fmt.skeleton_suffix or "")
+        _check_skeleton_name(fmt, name, skeleton_name)
         check_size(_base(skeleton_name), len(skeleton), options.max_bytes)
-    elif skeleton is not None:
-        raise UsageError(f"--skeleton is for .amc files; {_base(name)} carries its own skeleton")
     return fmt.read_bytes(data, str(name), skeleton, skeleton_name, options)
 
 
@@ -224,13 +293,11 @@ def read_motion(path, skeleton=None, options: ReadOptions | None = None):
     path = Path(path)
     fmt = format_for(path)
     data = read_file(path, InputError, max_bytes=options.max_bytes, what="motion file")
+    if skeleton is not None:
+        _check_skeleton_name(fmt, path, skeleton)
     sk_bytes = sk_name = None
     if fmt.needs_skeleton:
         sk_path = Path(skeleton) if skeleton is not None else find_skeleton(path)
-        if sk_path.suffix.lower() != fmt.skeleton_suffix:
-            raise UsageError(f"{sk_path.name}: a {fmt.suffix} motion needs a {fmt.skeleton_suffix} skeleton")
         sk_bytes = read_file(sk_path, InputError, max_bytes=options.max_bytes, what="skeleton file")
         sk_name = str(sk_path)
-    elif skeleton is not None:
-        raise UsageError(f"--skeleton is for .amc files; {path.name} carries its own skeleton")
     return fmt.read_bytes(data, str(path), sk_bytes, sk_name, options)

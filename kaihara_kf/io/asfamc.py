@@ -24,7 +24,6 @@ from __future__ import annotations
 import io as _io
 import re
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -36,8 +35,8 @@ from ._text import (MAX_ANGLE_DEG, MAX_LENGTH_M, ReadLimitError, check_text, dec
                     normalise_newlines, read_file)
 from .mapping import landmarks_for_asf, load_mapping
 
-__all__ = ["read", "read_bytes", "read_asf", "read_amc", "parse_asf", "parse_amc",
-           "find_skeleton", "skeleton_candidates", "DEFAULT_FPS"]
+# Paths and companion skeletons are kaihara_kf.io's (read_motion, find_skeleton, companion_skeletons).
+__all__ = ["read_bytes", "read_asf", "read_amc", "parse_asf", "parse_amc", "DEFAULT_FPS"]
 
 #: CMU captures at 120 Hz; AMC files carry no rate.
 DEFAULT_FPS = 120.0
@@ -771,24 +770,3 @@ def read_bytes(data: bytes, name: str, skeleton: bytes | None, skeleton_name: st
     mapping = load_mapping(options.mapping) if options.mapping else None
     sk = parse_asf(skeleton, skeleton_name or "<asf>", mapping=mapping)
     return parse_amc(data, name, sk, fps=options.fps, max_frames=options.max_frames)
-
-
-def skeleton_candidates(motion) -> list[Path]:
-    """Where the ASF for a motion may be (:func:`kaihara_kf.io.companion_skeletons`)."""
-    from . import companion_skeletons
-
-    return companion_skeletons(motion)
-
-
-def find_skeleton(motion) -> Path:
-    """The companion skeleton (:func:`kaihara_kf.io.find_skeleton`)."""
-    from . import find_skeleton as _find
-
-    return _find(motion)
-
-
-def read(motion, skeleton_path=None, options=None) -> Clip:
-    """Read an ``.amc`` file (path API; :func:`kaihara_kf.io.read_motion` does the work)."""
-    from . import read_motion
-
-    return read_motion(motion, skeleton_path, options)

@@ -551,7 +551,8 @@ def _check_magnitudes(parsed: ParsedBvh, path, to_m: float) -> None:
     if far.size:
         p = int(far[0])
         raise BvhError(path, parsed.lines[p], f"OFFSET of '{parsed.names[p]}' is over {MAX_LENGTH_M:g} m "
-                                              f"from its parent; the file is corrupt or --unit wrong")
+                                              f"from its parent; the file is corrupt or the length unit wrong",
+                       option="unit")
     kinds = np.array([c[0] == "r" for chans in parsed.channels for c in chans])
     limits = np.where(kinds, MAX_ANGLE_DEG, limit)
     # Column maxima first: one pass over the values, no (F, C) temporary.
@@ -564,7 +565,8 @@ def _check_magnitudes(parsed: ParsedBvh, path, to_m: float) -> None:
         line = int(parsed.row_lines[r]) if parsed.row_lines is not None else None
         what = f"{MAX_ANGLE_DEG:g} degrees" if kinds[c] else f"{MAX_LENGTH_M:g} m"
         raise BvhError(path, line, f"frame {r}: value {parsed.values[r, c]:g} in column {c + 1} is over "
-                                   f"{what}; the file is corrupt" + ("" if kinds[c] else " or --unit wrong"))
+                                   f"{what}; the file is corrupt" + ("" if kinds[c] else " or the length unit wrong"),
+                       option=None if kinds[c] else "unit")
 
 
 def _base(path) -> str:
@@ -578,7 +580,8 @@ def read(path, skeleton_path=None, options: ReadOptions | None = None) -> Clip:
     options = options or ReadOptions()
     path = Path(path)
     if skeleton_path is not None:
-        raise UsageError(f"--skeleton is for .amc files; {path.name} carries its own skeleton")
+        raise UsageError(f"{path.name} carries its own skeleton; no separate skeleton is read for a .bvh file",
+                         option="skeleton")
     raw = read_file(path, BvhError, max_bytes=options.max_bytes, what="motion file")
     return read_bytes(raw, str(path), None, None, options)
 
@@ -588,7 +591,8 @@ def read_bytes(raw: bytes, name: str, skeleton: bytes | None = None, skeleton_na
     """Format-table entry for ``.bvh``: the file's bytes → :class:`Clip` (convention 'bvh')."""
     options = options or ReadOptions()
     if skeleton is not None:
-        raise UsageError(f"--skeleton is for .amc files; {_base(name)} carries its own skeleton")
+        raise UsageError(f"{_base(name)} carries its own skeleton; no separate skeleton is read for a .bvh file",
+                         option="skeleton")
     path = name
     parsed, notes = parse(raw, path, max_frames=options.max_frames)
     # Absurd in any unit (metres per unit at its smallest): refused before the guesses square them.
@@ -616,13 +620,13 @@ def read_bytes(raw: bytes, name: str, skeleton: bytes | None = None, skeleton_na
     up_opt = options.up if options.up is not None else (user.up if user else None)
     if up_opt is not None:
         if up_opt not in ("y", "z"):
-            raise UsageError(f"--up {up_opt!r}: use y or z")
+            raise UsageError(f"up {up_opt!r}: use y or z", option="up")
         up = up_opt
         up_text = f"{up}-up"
     else:
         up, how = _detect_up(parsed, offsets, lm, sample)
         up_text = f"{up}-up" if how == "detected" else f"{up}-up (unclear from the pose)"
-        guessed.append("--up")
+        guessed.append("up")
     height_raw = body_height(sample, up, parsed.parents, lm, result.body, rest)
     unit_opt = options.unit if options.unit is not None else (user.unit if user else None)
     if unit_opt is not None:
@@ -631,14 +635,15 @@ def read_bytes(raw: bytes, name: str, skeleton: bytes | None = None, skeleton_na
     else:
         unit_label, to_m = guess_unit(height_raw)
         unit_text = f"lengths look like {_options.UNIT_WORDS[unit_label]}"
-        guessed.insert(0, "--unit")
+        guessed.insert(0, "unit")
     height_m = height_raw * to_m
     if guessed:
+        overrides = "option overrides" if len(guessed) == 1 else "options override"
         warnings.append(f"{name}: landmarks by {result.description}; {unit_text} (height {height_m:.2f} m "
-                        f"if so), {up_text}; {'/'.join(guessed)} override{'s' if len(guessed) == 1 else ''}")
+                        f"if so), {up_text}; the {'/'.join(guessed)} {overrides}")
     if not (_PLAUSIBLE_HEIGHT_M[0] <= height_m <= _PLAUSIBLE_HEIGHT_M[1]):
         warnings.append(f"{name}: skeleton would be {height_m:.2f} m tall in "
-                        f"{_options.UNIT_WORDS.get(unit_label, unit_label)}; check --unit")
+                        f"{_options.UNIT_WORDS.get(unit_label, unit_label)}; check the unit option")
     flat = [k for k in ("head", "ltoes", "rtoes", "lhand", "rhand")
             if parsed.parents[lm[k]] >= 0 and np.allclose(rest[lm[k]], rest[parsed.parents[lm[k]]])]
     if flat:
@@ -652,10 +657,10 @@ def read_bytes(raw: bytes, name: str, skeleton: bytes | None = None, skeleton_na
         if not 1.0 / hi <= parsed.frame_time <= 1.0 / lo:  # checked before dividing: 1/1e-320 is inf
             raise BvhError(path, parsed.frame_time_line,
                            f"Frame Time {parsed.frame_time_text[:40]} s is not {lo:g} to {hi:g} frames per "
-                           f"second; give the frame rate with --fps")
+                           f"second; give the frame rate", option="fps")
         fps = _nice_fps(parsed.frame_time, parsed.frame_time_text)
     else:
-        raise BvhError(path, parsed.frame_time_line, "Frame Time: 0; give the frame rate with --fps")
+        raise BvhError(path, parsed.frame_time_line, "Frame Time: 0; give the frame rate", option="fps")
 
     _check_magnitudes(parsed, path, to_m)
     sk = _skeleton(parsed, offsets, to_m=to_m, up=up, landmarks=lm, source=str(path),

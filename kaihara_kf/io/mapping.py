@@ -276,7 +276,7 @@ def _structural(names, parents, rest, poses) -> MappingResult:
     """The resolver over the tree's shape (:func:`kaihara_kf.io.rig.resolve_rig`)."""
     if rest is None:
         raise MappingError(None, None, "could not find the body's landmarks: no rest pose to read the "
-                                       "skeleton's shape from; give a mapping file with --mapping")
+                                       "skeleton's shape from; give a landmark mapping file", option="mapping")
     rig = resolve_rig(names, parents, rest, poses)
     how = {"names": "sides from names", "geometry": "sides from the pose",
            "default": "sides guessed"}[rig.sides]
@@ -340,7 +340,7 @@ def resolve_landmarks(names, parents, rest=None, *, user: UserMapping | None = N
         return MappingResult(found, "user", desc, notes=notes, body=body_mask(parents, found))
     except MappingError as exc:
         if exc.path is None and source is not None:
-            raise MappingError(source, None, exc.detail) from None
+            raise MappingError(source, None, exc.detail, option=exc.option) from None
         raise
 
 

@@ -218,7 +218,8 @@ def _unit(v):
 
 def _fail(detail: str):
     raise MappingError(None, None, f"could not find the body's landmarks from the skeleton: {detail}; "
-                                   f"give a mapping file with --mapping (see examples/mapping.example.toml)")
+                                   f"give a landmark mapping file (see examples/mapping.example.toml)",
+                       option="mapping")
 
 
 def _find_pairs(tree: _Tree, tau: float):

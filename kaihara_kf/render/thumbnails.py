@@ -39,6 +39,8 @@ from typing import TextIO
 from urllib.parse import quote
 
 from ..errors import KaiharaError, RenderBackendError, UsageError
+from ..io import motion_suffixes, motions_using, skeleton_suffixes
+from ..options import describe, names
 
 __all__ = ["ThumbItem", "ThumbResult", "collect_inputs", "run_thumbnails", "markdown_summary"]
 
@@ -79,9 +81,7 @@ class ThumbResult:
 # --- inputs ----------------------------------------------------------------------------
 
 def _motion_suffixes() -> tuple[str, ...]:
-    from ..io import MOTION_SUFFIXES
-
-    return MOTION_SUFFIXES
+    return motion_suffixes()
 
 
 def _walk(folder: Path) -> list[Path]:
@@ -95,18 +95,9 @@ def _walk(folder: Path) -> list[Path]:
     return found
 
 
-def _clips_using(asf: Path) -> list[Path]:
-    """The ``.amc`` files beside ``asf`` whose skeleton is that file (the reader's rule)."""
-    from ..io.asfamc import find_skeleton
-
-    out = []
-    for amc in sorted(asf.parent.glob("*.amc")) + sorted(asf.parent.glob("*.AMC")):
-        try:
-            if find_skeleton(amc).resolve() == asf.resolve():
-                out.append(amc)
-        except KaiharaError:
-            continue
-    return out
+def _clips_using(skeleton: Path) -> list[Path]:
+    """The motions beside a skeleton file whose skeleton it is (the reader's companion rule)."""
+    return motions_using(skeleton)
 
 
 def collect_inputs(inputs: Sequence[str], stdin: TextIO | None = None) -> tuple[list[Path], list[str]]:
@@ -146,10 +137,10 @@ def collect_inputs(inputs: Sequence[str], stdin: TextIO | None = None) -> tuple[
                 if p.is_dir():
                     for m in _walk(p):
                         add(m)
-                elif suffix in suffixes or suffix == ".asf":
+                elif suffix in suffixes or suffix in skeleton_suffixes():
                     if not p.is_file():
                         skipped_missing.append(text)
-                    elif suffix == ".asf":
+                    elif suffix in skeleton_suffixes():
                         for m in _clips_using(p):
                             add(m)
                     else:
@@ -225,8 +216,8 @@ def run_thumbnails(inputs: Sequence[str], output: str | PathLike, *, markdown: s
     single = (len(inputs) == 1 and inputs[0] != "-" and len(motions) == 1 and Path(inputs[0]).is_file()
               and out.suffix.lower() in _IMAGE_SUFFIXES and not out.is_dir())
     if skeleton is not None and len(motions) > 1:
-        raise UsageError("--skeleton names one skeleton: give it with a single .amc input "
-                         "(several clips find theirs beside them)")
+        raise UsageError("skeleton: one skeleton goes with a single motion input "
+                         "(several clips find theirs beside them)", option="skeleton")
     if not single:
         if out.exists() and not out.is_dir():
             raise UsageError(f"-o {output}: with several clips (or a folder or -) -o names a folder, "
@@ -257,7 +248,7 @@ def run_thumbnails(inputs: Sequence[str], output: str | PathLike, *, markdown: s
         except KaiharaError as exc:
             if single:
                 raise  # the one-clip form keeps its old behaviour: error, exit 2
-            item.status, item.error, item.image = "failed", str(exc), None
+            item.status, item.error, item.image = "failed", describe(exc, "cli"), None
         except MemoryError:
             item.status, item.error, item.image = "failed", f"{item.motion.name}: out of memory", None
         except Exception as exc:  # a bug on one clip must not stop the others (as in the archive)
@@ -281,7 +272,7 @@ def run_thumbnails(inputs: Sequence[str], output: str | PathLike, *, markdown: s
 def _render_one(item: ThumbItem, *, renderer, scene, skeleton, view, json_sidecar, **select) -> None:
     from ..pipeline import analyze_file, render_analysis, write_summary
 
-    read = {k: select.pop(k) for k in ("fps", "unit", "up", "mapping")}
+    read = {k: select.pop(k) for k in names("read") if k in select}
     analysis = analyze_file(item.motion, skeleton, **read, **select)
     summary = render_analysis(analysis, scene=scene, layout="strip", view=view, renderer=renderer)
     write_summary(summary, item.image, item.image.with_suffix(".json") if json_sidecar else None)
