@@ -1,7 +1,13 @@
 """The composition of the stages; the one place the CLI, archive and service call.
 
 read → kinematics → features → selection   (:func:`analyze`)
-                 → camera → meshing → rendering → sheet   (:func:`render_analysis`)
+                 → camera → figures → backend → sheet   (:func:`render_analysis`)
+
+The shells each make one call: the CLI :func:`summarize` (or :func:`analyze_file`)
+on paths; the archive's workers and the service's workers :func:`summarize_bytes`
+(or :func:`analyze_bytes`) on the bytes they were sent, with the options of one
+request as a :class:`kaihara_kf.options.RequestOptions`. :func:`jsonable` is the
+one JSON encoder for what they return (numpy values to Python, non-finite to null).
 
 Each analysis stage's output is checked before the next stage sees it: values
 must be finite, and positions within :data:`MAX_POSITION_M` of the origin (an
@@ -10,17 +16,33 @@ camera's linear algebra). A failure is a one-line
 :class:`kaihara_kf.errors.NumericError` naming the file, the stage and the first
 bad frame. numpy's floating-point warnings are silenced inside the stages
 (``np.errstate``): the checks report the result instead.
+
+The sheet (``kaihara_kf.render.sheet``: Pillow, trimesh, pyrender behind it) is
+imported inside the render calls only, being heavy and an optional extra.
 """
 
 from __future__ import annotations
 
+import json
+import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, Union
 
 import numpy as np
 
+from .calibration import calibration_warning, detect_calibration_frames
+from .errors import NumericError
+from .features import compute_features
+from .io import ReadOptions, read_motion, read_motion_bytes
+from .io.fsutil import atomic_write_bytes, atomic_write_text
+from .kinematics import forward_kinematics
 from .model import Clip, FeatureMatrix, Poses, Selection
+from .options import FPS_RANGE, RequestOptions, check_option
+from .render.backend import get_renderer
+from .render.camera import parse_view
+from .render.scenes import resolve_scene
+from .selection import DEFAULT_METHOD, select_keyframes
 
 if TYPE_CHECKING:
     from .render.backend import Renderer
@@ -33,8 +55,9 @@ ViewLike = Union[str, tuple]
 __all__ = [
     "MAX_POSITION_M", "check_clip", "check_poses", "check_features", "check_selection",
     "run_kinematics", "run_features",
-    "Analysis", "load_clip", "analyze", "analyze_file", "keyframes_report",
-    "Summary", "sheet_input", "render_analysis", "summarize", "write_summary",
+    "Analysis", "load_clip", "analyze", "analyze_file", "analyze_bytes", "keyframes_report", "features_report",
+    "Summary", "sheet_input", "render_analysis", "summarize", "summarize_bytes", "write_summary",
+    "jsonable", "sidecar_json",
     "analyse", "analyse_file",
 ]
 
@@ -62,26 +85,17 @@ def _where(source) -> str | None:
 def check_clip(clip: Clip) -> Clip:
     """Raise :class:`NumericError` unless the clip's frame rate (a file's own, e.g. BVH ``Frame Time``)
     is within :data:`kaihara_kf.options.FPS_RANGE`: every later stage scales by it."""
-    import math
-
-    from .errors import NumericError
-    from .options import FPS_RANGE
-
     lo, hi = FPS_RANGE
     fps = float(clip.fps)
     if not (math.isfinite(fps) and lo <= fps <= hi):
         raise NumericError(_where(clip.source), "read", None,
                            f"frame rate {fps:.3g} Hz is outside {lo:g} to {hi:g} Hz; check the file's frame time "
-                           "or pass --fps")
+                           "or give the frame rate", option="fps")
     return clip
 
 
 def check_poses(poses: Poses) -> Poses:
     """Raise :class:`NumericError` unless every position is finite and within :data:`MAX_POSITION_M`."""
-    import numpy as np
-
-    from .errors import NumericError
-
     pos = poses.positions
     with np.errstate(invalid="ignore", over="ignore"):
         bad = ~np.isfinite(pos).all(axis=2)
@@ -95,16 +109,13 @@ def check_poses(poses: Poses) -> Poses:
                 what = f"position {size:.3g} m from the origin (more than {MAX_POSITION_M:g} m)"
             raise NumericError(_where(poses.source), "kinematics", f,
                                f"{what} at frame {f} (point {name}); "
-                               "check the values in the motion and skeleton files and --unit")
+                               "check the values in the motion and skeleton files and the length unit",
+                               option="unit")
     return poses
 
 
 def check_features(features: FeatureMatrix, source: str | None = None) -> FeatureMatrix:
     """Raise :class:`NumericError` unless every feature value (and the ground height) is finite."""
-    import numpy as np
-
-    from .errors import NumericError
-
     if not np.isfinite(features.ground):
         raise NumericError(_where(source), "features", None, "the ground height is not finite; check the file's values")
     bad = ~np.isfinite(features.values)
@@ -117,16 +128,13 @@ def check_features(features: FeatureMatrix, source: str | None = None) -> Featur
 
 def check_selection(selection: Selection, n_frames: int, source: str | None = None) -> Selection:
     """Raise :class:`NumericError` unless the score is finite and every keyframe is a frame of the clip."""
-    import numpy as np
-
-    from .errors import NumericError
-
     score = np.asarray(selection.score, dtype=float)
     bad = ~np.isfinite(score)
     if bad.any():
         f = int(np.argwhere(bad.reshape(len(score), -1).any(axis=1))[0][0])
         raise NumericError(_where(source), "selection", f,
-                           f"non-finite smoothed score at frame {f}; try other --delta/--gamma values")
+                           f"non-finite smoothed score at frame {f}; try other smoothing widths (delta, gamma)",
+                           option="delta")
     for name in ("keyframes", "uniform"):
         ks = np.asarray(getattr(selection, name))
         if ks.size and (ks.min() < 0 or ks.max() >= n_frames):
@@ -137,10 +145,6 @@ def check_selection(selection: Selection, n_frames: int, source: str | None = No
 
 def run_kinematics(clip: Clip) -> Poses:
     """Forward kinematics with its output checked (:func:`check_poses`)."""
-    import numpy as np
-
-    from .kinematics import forward_kinematics
-
     with np.errstate(all="ignore"):
         poses = forward_kinematics(clip)
     return check_poses(poses)
@@ -148,10 +152,6 @@ def run_kinematics(clip: Clip) -> Poses:
 
 def run_features(poses: Poses) -> FeatureMatrix:
     """The 17 features of checked poses, with their output checked (:func:`check_features`)."""
-    import numpy as np
-
-    from .features import compute_features
-
     with np.errstate(all="ignore"):
         features = compute_features(poses)
     return check_features(features, poses.source)
@@ -159,14 +159,19 @@ def run_features(poses: Poses) -> FeatureMatrix:
 
 def load_clip(motion: PathLike, skeleton: PathLike | None = None, *, fps: float | None = None,
               unit: str | float | None = None, up: str | None = None, mapping: PathLike | None = None) -> Clip:
-    import numpy as np
-
-    from .io import ReadOptions, read_motion
-    from .options import check_option
-
+    """Read a motion file (and its skeleton) into a checked :class:`Clip`; the ``read`` options."""
     fps = check_option("fps", fps)  # the same ranges as the CLI and the service, for library callers
     with np.errstate(all="ignore"):  # absurd file values are reported by the stage checks, not as warnings
         clip = read_motion(motion, skeleton, ReadOptions(fps=fps, unit=unit, up=up, mapping=mapping))
+    return check_clip(clip)
+
+
+def _load_bytes(motion: bytes, name: str, skeleton: bytes | None, skeleton_name: str | None,
+                options: RequestOptions, max_bytes: int | None, max_frames: int | None) -> Clip:
+    check_option("fps", options.fps)
+    read = ReadOptions.of(options, max_bytes=max_bytes, max_frames=max_frames)
+    with np.errstate(all="ignore"):
+        clip = read_motion_bytes(motion, name, skeleton=skeleton, skeleton_name=skeleton_name, options=read)
     return check_clip(clip)
 
 
@@ -189,14 +194,6 @@ def analyze(clip: Clip, *, count: int | None = None, delta: float | None = None,
     ``delta``/``gamma`` are in frames (see :mod:`kaihara_kf.selection` for the
     measured defaults); ``count=None`` chooses the count adaptively.
     """
-    from dataclasses import replace
-
-    import numpy as np
-
-    from .calibration import calibration_warning, detect_calibration_frames
-    from .options import check_option
-    from .selection import DEFAULT_METHOD, select_keyframes
-
     # The option ranges bound the selection's work and keep its arithmetic finite
     # (δ = 1e300 overflows the Gaussian): checked here for library callers too.
     count, delta, gamma = (check_option(n, v) for n, v in (("count", count), ("delta", delta), ("gamma", gamma)))
@@ -225,6 +222,20 @@ def analyze_file(motion: PathLike, skeleton: PathLike | None = None, *, fps: flo
                  **select: Any) -> Analysis:
     """:func:`load_clip` then :func:`analyze`; ``select`` takes analyze's keywords."""
     return analyze(load_clip(motion, skeleton, fps=fps, unit=unit, up=up, mapping=mapping), **select)
+
+
+def analyze_bytes(motion: bytes, name: str, *, skeleton: bytes | None = None, skeleton_name: str | None = None,
+                  options: RequestOptions | None = None, max_bytes: int | None = None,
+                  max_frames: int | None = None) -> Analysis:
+    """Read a motion held in memory and analyse it: the workers' call for the keyframes alone.
+
+    name, skeleton_name : the files' names (the suffix picks the format; messages name them).
+    options : the request's read and select options (render ones are ignored here).
+    max_bytes, max_frames : the reader's limits (:class:`kaihara_kf.io.ReadOptions`).
+    """
+    options = options or RequestOptions()
+    clip = _load_bytes(motion, name, skeleton, skeleton_name, options, max_bytes, max_frames)
+    return analyze(clip, **options.of("select"))
 
 
 #: British spellings, kept as aliases for this release (0.2); use ``analyze``.
@@ -258,6 +269,44 @@ def keyframes_report(analysis: Analysis) -> dict:
     }
 
 
+def features_report(analysis: Analysis) -> dict:
+    """Per-feature minimum, maximum and mean over the clip (metres), and the ground height."""
+    feats = analysis.features
+    v = feats.values
+    mins, maxs, means = v.min(axis=0), v.max(axis=0), v.mean(axis=0)
+    return {
+        "ground_m": round(float(feats.ground), 6),
+        "units": "m",
+        "features": {
+            name: {"min": round(float(lo), 6), "max": round(float(hi), 6), "mean": round(float(mu), 6)}
+            for name, lo, hi, mu in zip(feats.names, mins, maxs, means)
+        },
+    }
+
+
+def jsonable(value):
+    """A result made JSON-safe: numpy arrays and scalars to Python, non-finite floats to None.
+
+    The one encoder of the shells' results (sidecars, the service's answers).
+    """
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return jsonable(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def sidecar_json(sidecar: dict) -> str:
+    """A sidecar as the JSON text written beside each sheet (two-space indent, one final newline)."""
+    return json.dumps(jsonable(sidecar), indent=2, sort_keys=False) + "\n"
+
+
 # --- rendering composition -------------------------------------------------------
 
 
@@ -280,7 +329,7 @@ class Summary:
 
 def sheet_input(analysis: Analysis):
     """The :class:`kaihara_kf.render.sheet.SheetInput` of an analysis."""
-    from .render.sheet import SheetInput
+    from .render.sheet import SheetInput  # Pillow and trimesh behind it: only when rendering
 
     poses, sel, clip = analysis.poses, analysis.selection, analysis.clip
     return SheetInput(
@@ -294,16 +343,14 @@ def sheet_input(analysis: Analysis):
 def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout: str | None = None,
                     view: ViewLike = "auto", renderer: Renderer | None = None,
                     backend: str | None = None) -> Summary:
-    """Camera, meshing, rendering and sheet for an analysis.
+    """Camera, figures, rendering and sheet for an analysis.
 
     ``scene``: a preset name, a path to a TOML file or a :class:`kaihara_kf.render.scenes.Scene`;
     ``layout``: grid | strip | overlay (default: the scene's); ``view``: auto | front |
     side | top | "AZ,EL"; ``renderer``: a :class:`kaihara_kf.render.backend.Renderer`,
     or ``backend``: osmesa | egl | fake (default: the process-wide OSMesa one).
     """
-    from .render.backend import get_renderer
-    from .render.scenes import resolve_scene
-    from .render.sheet import render_sheet
+    from .render.sheet import render_sheet  # Pillow, trimesh and the GL backend: only when rendering
 
     sc = resolve_scene(scene)
     if renderer is None:
@@ -326,29 +373,44 @@ def summarize(motion: PathLike, skeleton: PathLike | None = None, *, fps: float 
               count: int | None = None, delta: float | None = None, gamma: float | None = None,
               method: str | None = None, scene: SceneLike = "default", layout: str | None = None,
               view: ViewLike = "auto", renderer: Renderer | None = None, backend: str | None = None) -> Summary:
-    """Read, analyse and render one clip: the one call the CLI, archive and service make."""
-    from .render.camera import parse_view
-    from .render.scenes import resolve_scene
-
-    # Check the cheap options before the expensive work.
-    sc = resolve_scene(scene)
-    if isinstance(view, str):
-        parse_view(view)
-    if renderer is None:
-        from .render.backend import get_renderer
-
-        renderer = get_renderer(backend)
+    """Read, analyse and render one clip file: the command line's call (:func:`summarize_bytes`
+    is the workers')."""
+    sc, renderer = _render_setup(scene, view, renderer, backend)  # the cheap checks before the work
     analysis = analyze_file(motion, skeleton, fps=fps, unit=unit, up=up, mapping=mapping,
                             count=count, delta=delta, gamma=gamma, method=method)
     return render_analysis(analysis, scene=sc, layout=layout, view=view, renderer=renderer)
 
 
+def summarize_bytes(motion: bytes, name: str, *, skeleton: bytes | None = None, skeleton_name: str | None = None,
+                    options: RequestOptions | None = None, scene: SceneLike = None,
+                    renderer: Renderer | None = None, max_bytes: int | None = None,
+                    max_frames: int | None = None) -> Summary:
+    """Read a motion held in memory, analyse and render it: the archive's and the service's call.
+
+    options : the request's read, select and render options.
+    scene : a resolved :class:`~kaihara_kf.render.scenes.Scene` (the archive ships it
+        whole) or None for ``options.scene``; ``renderer``: one the worker keeps, or None
+        for ``options.backend``'s process-wide one.
+    """
+    options = options or RequestOptions()
+    render = options.of("render")
+    sc, renderer = _render_setup(scene if scene is not None else render["scene"], render["view"], renderer,
+                                 render["backend"])
+    analysis = analyze_bytes(motion, name, skeleton=skeleton, skeleton_name=skeleton_name, options=options,
+                             max_bytes=max_bytes, max_frames=max_frames)
+    return render_analysis(analysis, scene=sc, layout=render["layout"], view=render["view"], renderer=renderer)
+
+
+def _render_setup(scene: SceneLike, view: ViewLike, renderer, backend):
+    """The scene resolved, the view checked and the renderer made, before any clip is read."""
+    sc = resolve_scene(scene)
+    if isinstance(view, str):
+        parse_view(view)
+    return sc, renderer if renderer is not None else get_renderer(backend)
+
+
 def write_summary(summary: Summary, png_path: PathLike, json_path: PathLike | None = None) -> None:
     """Write the PNG (and the sidecar as JSON when ``json_path`` is given), atomically."""
-    import json
-
-    from .io.fsutil import atomic_write_bytes, atomic_write_text
-
     atomic_write_bytes(png_path, summary.png)
     if json_path is not None:
-        atomic_write_text(json_path, json.dumps(summary.sidecar, indent=2, sort_keys=False) + "\n")
+        atomic_write_text(json_path, sidecar_json(summary.sidecar))

@@ -10,8 +10,10 @@ from contextlib import asynccontextmanager
 from dataclasses import dataclass, replace
 from typing import Any
 
-from .config import MAX_COUNT, ServiceConfig
-from .options import form_schema, scene_names
+from ..io import FORMATS
+from ..options import LAYOUTS, MAX_REQUEST_COUNT, option
+from .config import ServiceConfig
+from .options import form_schema, scene_names, upload_fields
 
 __all__ = ["ServiceState", "create_app"]
 
@@ -64,12 +66,12 @@ def _upload_openapi(op: str, scenes: tuple[str, ...], cfg: ServiceConfig) -> dic
             "required": True,
             "content": {"multipart/form-data": {
                 "schema": form_schema(op, scenes),
-                # Lets API fuzzers name the part so it reaches the AMC reader.
+                # Lets API fuzzers name the part so it reaches a reader (one that needs a skeleton).
                 "encoding": {
                     name: {"contentType": "application/octet-stream", "headers": {"Content-Disposition": {
                         "schema": {"type": "string",
                                    "example": f'form-data; name="{name}"; filename="clip{suffix}"'}}}}
-                    for name, suffix in (("motion", ".amc"), ("skeleton", ".asf"))
+                    for name, suffix in _example_suffixes()
                 },
             }},
         },
@@ -88,10 +90,20 @@ _KEYFRAMES_SCHEMA = {
 }
 
 
-def _page_choices(scenes) -> dict:
-    from ..options import LAYOUTS, option
+def _example_suffixes() -> tuple[tuple[str, str], ...]:
+    fmt = next((f for f in FORMATS.values() if f.needs_skeleton), next(iter(FORMATS.values())))
+    return (("motion", fmt.suffix),) + ((("skeleton", fmt.skeleton_suffix),) if fmt.needs_skeleton else ())
 
-    return {"scene": scenes, "layout": LAYOUTS, "method": option("method").allowed(), "count_max": MAX_COUNT}
+
+def _formats_description() -> str:
+    """``a .amc (+ .asf) or a .bvh``, from :data:`kaihara_kf.io.FORMATS`."""
+    parts = [f"a {f.suffix}" + (f" (+ {f.skeleton_suffix})" if f.needs_skeleton else "") for f in FORMATS.values()]
+    return ", ".join(parts[:-1]) + (" or " if len(parts) > 1 else "") + parts[-1]
+
+
+def _page_choices(scenes) -> dict:
+    return {"scene": scenes, "layout": LAYOUTS, "method": option("method").allowed(),
+            "count_max": MAX_REQUEST_COUNT, **upload_fields()}
 
 
 @asynccontextmanager
@@ -172,7 +184,7 @@ def create_app(config: ServiceConfig | None = None, **overrides):
         title="kaihara-kf",
         version=__version__,
         summary="Logical keyframes of motion-capture clips, rendered headless",
-        description="Upload a CMU .amc (+ .asf) or a .bvh; get its logical keyframes or a contact sheet. "
+        description=f"Upload {_formats_description()}; get its logical keyframes or a contact sheet. "
                     "Errors are JSON {error, detail, request_id}. A browser form is at /.",
         lifespan=_lifespan,
         # Swagger UI would otherwise ask a public validator about the document.

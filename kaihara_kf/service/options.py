@@ -1,40 +1,41 @@
 """Request options: validated, and documented in OpenAPI, from :data:`kaihara_kf.options.OPTIONS`.
 
-The service offers the table's options minus those that name files on the server
-(``skeleton`` is an upload, ``mapping`` is not offered) and the GL ``backend`` (the
-server's choice), plus ``format`` (png|json) of ``/v1/summaries``. ``scene`` is narrowed
-to the server's preset names and ``count`` to :data:`~.config.MAX_COUNT`.
+The service offers the table's read, select and render options whose ``shells``
+include ``service``: not those that name files on the server (``skeleton`` is an
+upload, ``mapping`` is not offered) nor the GL ``backend`` (the server's choice);
+plus ``format`` (png|json) of ``/v1/summaries``. ``scene`` is narrowed to the
+server's preset names and ``count`` to :data:`kaihara_kf.options.MAX_REQUEST_COUNT`.
+Views are checked by the one view parser (:func:`kaihara_kf.options.parse_view`),
+whose grammar the schema publishes as its pattern.
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from typing import Any
 
-from ..options import OPTIONS, UNITS, Option, check_option
+from ..errors import UsageError
+from ..io import FORMATS as MOTION_FORMATS
+from ..io import formats_text
+from ..options import MAX_REQUEST_COUNT, OPTIONS, UNITS, VIEW_PATTERN, Option, RequestOptions, check_option, parse_view
+from ..render.scenes import scene_names as _scene_names
 from .apierror import ApiError
-from .config import MAX_COUNT
 
-__all__ = ["JobOptions", "FORMATS", "option_names", "parse_options", "form_schema", "scene_names"]
+__all__ = ["JobOptions", "FORMATS", "option_names", "parse_options", "form_schema", "scene_names", "upload_fields"]
 
+#: What ``/v1/summaries`` answers with (the ``format`` field): not motion formats.
 FORMATS = ("png", "json")
-_NOT_OFFERED = {"skeleton", "mapping", "backend"}
-_NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)"
-_VIEW_RE = re.compile(rf"^(?:auto|front|side|top|{_NUMBER},{_NUMBER})$")
 _UNIT_PATTERN = rf"^(?:{'|'.join(UNITS)}|\d{{1,6}}(?:\.\d{{1,9}})?(?:[eE][+-]?\d{{1,3}})?)$"
 
 
 def scene_names() -> tuple[str, ...]:
     """Preset names the ``scene`` option accepts (``scenes/*.toml`` stems)."""
-    from ..render.scenes import scene_names as _names
-
-    return tuple(_names())
+    return tuple(_scene_names())
 
 
 def _offered(op: str) -> tuple[Option, ...]:
     groups = ("read", "select", "render") if op == "summary" else ("read", "select")
-    return tuple(o for o in OPTIONS if o.group in groups and o.name not in _NOT_OFFERED)
+    return tuple(o for o in OPTIONS if o.group in groups and "service" in o.shells)
 
 
 def option_names(op: str) -> tuple[str, ...]:
@@ -43,33 +44,15 @@ def option_names(op: str) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
-class JobOptions:
-    """The validated options of one request (``None``: the library's default)."""
+class JobOptions(RequestOptions):
+    """The validated options of one request (``None``: the library's default), and the answer's ``format``."""
 
-    fps: float | None = None
-    unit: str | float | None = None
-    up: str | None = None
-    method: str | None = None
-    count: int | None = None
-    delta: float | None = None
-    gamma: float | None = None
-    scene: str = "default"
-    layout: str | None = None
-    view: str = "auto"
     format: str = "png"
-
-    def read_kwargs(self) -> dict:
-        return {"fps": self.fps, "unit": self.unit, "up": self.up}
-
-    def select_kwargs(self) -> dict:
-        return {"count": self.count, "delta": self.delta, "gamma": self.gamma, "method": self.method}
 
 
 def _check(name: str, text: str):
-    from ..errors import UsageError
-
     try:
-        return check_option(name, text, label=name)
+        return check_option(name, text)  # the message starts with the field's name, as a client sends it
     except UsageError as exc:
         raise ApiError(422, "invalid_option", str(exc)) from None
 
@@ -87,9 +70,9 @@ def parse_options(op: str, raw: dict[str, str], scenes: tuple[str, ...]) -> JobO
         if opt.name not in raw or opt.name in ("scene", "view"):
             continue
         out[opt.name] = _check(opt.name, raw[opt.name])
-    if out.get("count") is not None and out["count"] > MAX_COUNT:
+    if out.get("count") is not None and out["count"] > MAX_REQUEST_COUNT:
         raise ApiError(422, "invalid_option",
-                       f"count: this server draws at most {MAX_COUNT} keyframes, got {out['count']}")
+                       f"count: this server draws at most {MAX_REQUEST_COUNT} keyframes, got {out['count']}")
     if op == "summary":
         scene = raw.get("scene", "default")
         if scene not in scenes:
@@ -97,9 +80,10 @@ def parse_options(op: str, raw: dict[str, str], scenes: tuple[str, ...]) -> JobO
                            f"scene '{scene[:40]}' is not a preset of this server; GET /v1/scenes lists them")
         out["scene"] = scene
         view = raw.get("view", "auto").strip().lower()
-        if not _VIEW_RE.match(view) or (view.count(",") and not -90 <= float(view.split(",")[1]) <= 90):
-            raise ApiError(422, "invalid_option", f"view: expected auto, front, side, top or AZ,EL in degrees "
-                                                  f"with EL from -90 to 90, got '{view[:40]}'")
+        try:
+            parse_view(view)
+        except UsageError as exc:
+            raise ApiError(422, "invalid_option", str(exc)) from None
         out["view"] = view
         fmt = raw.get("format", "png")
         if fmt not in FORMATS:
@@ -109,11 +93,11 @@ def parse_options(op: str, raw: dict[str, str], scenes: tuple[str, ...]) -> JobO
 
 
 def _property(opt: Option, scenes: tuple[str, ...]) -> dict:
-    doc: dict[str, Any] = {"description": opt.help}
+    doc: dict[str, Any] = {"description": opt.help_text()}
     if opt.kind in ("int", "float"):
         doc["type"] = "integer" if opt.kind == "int" else "number"
         doc["minimum"] = opt.minimum
-        doc["maximum"] = min(opt.maximum, MAX_COUNT) if opt.name == "count" else opt.maximum
+        doc["maximum"] = min(opt.maximum, MAX_REQUEST_COUNT) if opt.name == "count" else opt.maximum
     elif opt.kind == "choice":
         doc.update(type="string", enum=list(opt.allowed()))
     elif opt.kind == "unit":
@@ -122,18 +106,35 @@ def _property(opt: Option, scenes: tuple[str, ...]) -> dict:
         doc.update(type="string", enum=list(scenes), default="default",
                    description="render preset name (GET /v1/scenes)")
     elif opt.name == "view":
-        doc.update(type="string", pattern=_VIEW_RE.pattern, default="auto")
+        doc.update(type="string", pattern=VIEW_PATTERN, default="auto")
     else:
         doc["type"] = "string"
     return doc
 
 
+def upload_fields() -> dict:
+    """What the upload's file fields accept, from :data:`kaihara_kf.io.FORMATS` (schema, form, docs).
+
+    ``motion_accept`` / ``skeleton_accept``: suffixes as an HTML ``accept`` list;
+    ``motion_text`` / ``skeleton_text`` / ``skeleton_for``: the same in words.
+    """
+    needing = [f for f in MOTION_FORMATS.values() if f.needs_skeleton]
+    skeletons = list(dict.fromkeys(f.skeleton_suffix for f in needing))
+    return {
+        "motion_accept": ",".join(MOTION_FORMATS), "motion_text": formats_text(" or "),
+        "skeleton_accept": ",".join(skeletons), "skeleton_text": " or ".join(skeletons),
+        "skeleton_for": " or ".join(f.suffix for f in needing),
+    }
+
+
 def form_schema(op: str, scenes: tuple[str, ...]) -> dict:
     """The multipart form's JSON schema: the files, then one property per offered option."""
+    files = upload_fields()
     props: dict[str, Any] = {
         "motion": {"type": "string", "format": "binary",
-                   "description": "the motion file; its name must end in .amc or .bvh"},
-        "skeleton": {"type": "string", "format": "binary", "description": "the .asf skeleton (only with .amc)"},
+                   "description": f"the motion file; its name must end in {files['motion_text']}"},
+        "skeleton": {"type": "string", "format": "binary",
+                     "description": f"the {files['skeleton_text']} skeleton (only with {files['skeleton_for']})"},
     }
     for opt in _offered(op):
         props[opt.name] = _property(opt, scenes)

@@ -45,7 +45,8 @@ for (const f of document.querySelectorAll('form.upload')) {
     e.preventDefault(); zone.classList.remove('over');
     for (const file of e.dataTransfer.files) {
       const t = new DataTransfer(); t.items.add(file);
-      (file.name.toLowerCase().endsWith('.asf') ? skel : input).files = t.files;
+      const isSkel = skel.accept.split(',').some(s => s && file.name.toLowerCase().endsWith(s));
+      (isSkel ? skel : input).files = t.files;
     }
   });
 }
@@ -72,10 +73,11 @@ def _form(choices: dict, values: dict, limits: str) -> str:
     return f"""
 <form class="upload" method="post" action="" enctype="multipart/form-data">
   <label for="motion">Motion file</label>
-  <div class="drop"><input id="motion" name="motion" type="file" accept=".amc,.bvh" required>
-    <small>.amc or .bvh — or drop files here</small></div>
-  <label for="skeleton">Skeleton (.asf)</label>
-  <div><input id="skeleton" name="skeleton" type="file" accept=".asf"> <small>only for .amc</small></div>
+  <div class="drop"><input id="motion" name="motion" type="file" accept="{escape(choices["motion_accept"])}" required>
+    <small>{escape(choices["motion_text"])} — or drop files here</small></div>
+  <label for="skeleton">Skeleton ({escape(choices["skeleton_text"])})</label>
+  <div><input id="skeleton" name="skeleton" type="file" accept="{escape(choices["skeleton_accept"])}">
+    <small>only for {escape(choices["skeleton_for"])}</small></div>
   <label for="scene">Scene</label>{_select("scene", choices["scene"], v["scene"] or "default")}
   <label for="layout">Layout</label>{_select("layout", choices["layout"], v["layout"], blank="(the scene's)")}
   <label for="view">View</label>

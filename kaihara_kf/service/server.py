@@ -34,7 +34,7 @@ def bind_socket(host: str, port: int) -> socket.socket:
         sock.listen(2048)
     except OSError as exc:
         raise UsageError(f"cannot listen on {host}:{port}: {exc.strerror or exc}; "
-                         "choose another --port or --host") from None
+                         "choose another port or host") from None
     sock.set_inheritable(True)
     return sock
 

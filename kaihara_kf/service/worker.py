@@ -1,17 +1,24 @@
 """The body of one render worker process: a :class:`Job` in, a :class:`Result` out.
 
 Workers are spawned processes (see :mod:`.pool`); everything here runs there, so a
-crash in GL or a runaway job costs one process, never the server.
+crash in GL or a runaway job costs one process, never the server. The clip itself
+is one call, :func:`kaihara_kf.pipeline.summarize_bytes` (or
+:func:`~kaihara_kf.pipeline.analyze_bytes` for the keyframes alone), the same the
+archive's workers make; results go through the one JSON encoder,
+:func:`kaihara_kf.pipeline.jsonable`.
 """
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import time
 from dataclasses import dataclass
 
+from ..errors import KaiharaError
+from ..options import describe
+from ..pipeline import analyze_bytes, features_report, jsonable, keyframes_report, summarize_bytes
+from ..render.backend import get_renderer
 from .options import JobOptions
 from .upload import UploadedFile
 
@@ -71,16 +78,12 @@ def worker_main(conn, warm: bool) -> None:
 
 
 def _warm_up() -> None:
-    # Import the stages and make the GL context now, so a new worker's first request
-    # does not pay for it; failures surface (as errors) at the first job instead.
+    # Make the GL context now, so a new worker's first request does not pay for it.
+    # A failure here is not lost: the first job makes the renderer again and answers
+    # with the error (503, render_unavailable).
     try:
-        from .. import pipeline  # noqa: F401
-        from ..features import compute_features  # noqa: F401
-        from ..kinematics import forward_kinematics  # noqa: F401
-        from ..render.backend import get_renderer
-
         get_renderer()
-    except Exception:
+    except (KaiharaError, ImportError, OSError):
         pass
 
 
@@ -96,42 +99,10 @@ def _run_hook(hook: str) -> None:
         raise RuntimeError("test hook")
 
 
-def _features_summary(analysis) -> dict:
-    feats = analysis.features
-    v = feats.values
-    mins, maxs, means = v.min(axis=0), v.max(axis=0), v.mean(axis=0)
-    return {
-        "ground_m": round(float(feats.ground), 6),
-        "units": "m",
-        "features": {
-            name: {"min": round(float(lo), 6), "max": round(float(hi), 6), "mean": round(float(mu), 6)}
-            for name, lo, hi, mu in zip(feats.names, mins, maxs, means)
-        },
-    }
-
-
-def _jsonable(value):
-    """Sidecar values made JSON-safe (numpy scalars/arrays to Python)."""
-    import numpy as np
-
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _error_result(exc: Exception) -> Result:
-    from ..errors import KaiharaError
-
     if isinstance(exc, KaiharaError):
-        return Result.failure(exc.http_status, exc.outcome, str(exc))
+        # The option that would fix it, said as a field (fps=); one the service does not offer, left out.
+        return Result.failure(exc.http_status, exc.outcome, describe(exc, "service"))
     return Result.failure(500, "internal_error", f"{type(exc).__name__}: {exc}"[:500])
 
 
@@ -141,24 +112,19 @@ def run_job(job: Job) -> Result:
     try:
         if job.hook:
             _run_hook(job.hook)
-        clip = _read(job)  # max_frames is applied while parsing (a ReadLimitError, 413)
-        from ..pipeline import analyze, keyframes_report
-
-        opts = job.options
-        analysis = analyze(clip, **opts.select_kwargs())
-        report = _jsonable(keyframes_report(analysis))
-        keys = tuple(int(k) for k in report["keyframes"])
+        sk = job.skeleton
+        # Names in messages are the client's; max_frames is applied while parsing (a ReadLimitError, 413).
+        upload = dict(skeleton=None if sk is None else sk.data, skeleton_name=None if sk is None else sk.filename,
+                      options=job.options, max_frames=job.max_frames)
         if job.op == "keyframes":
-            return Result(ok=True, body=report, keyframes=keys, seconds=time.perf_counter() - t0)
-        from ..pipeline import render_analysis
-
-        summary = render_analysis(analysis, scene=opts.scene, layout=opts.layout, view=opts.view)
+            report = jsonable(keyframes_report(analyze_bytes(job.motion.data, job.motion.filename, **upload)))
+            return Result(ok=True, body=report, keyframes=_keys(report), seconds=time.perf_counter() - t0)
+        summary = summarize_bytes(job.motion.data, job.motion.filename, **upload)
         # The CLI's sidecar (keyframe report, camera, scene, tiles) plus the features.
-        body = _jsonable(dict(summary.sidecar))
-        body["features"] = _features_summary(analysis)
+        body = jsonable({**summary.sidecar, "features": features_report(summary.analysis)})
         body.setdefault("camera", None)
-        png = bytes(summary.png)
-        if job.op == "summary" and opts.format == "png":
+        keys, png = _keys(body), bytes(summary.png)
+        if job.op == "summary" and job.options.format == "png":
             body = None
         elif job.op == "summary":
             png = None
@@ -167,11 +133,5 @@ def run_job(job: Job) -> Result:
         return _error_result(exc)
 
 
-def _read(job: Job):
-    """The clip of an upload, straight from its bytes; names in messages are the client's."""
-    from ..io import ReadOptions, read_motion_bytes
-
-    sk = job.skeleton
-    options = ReadOptions(**job.options.read_kwargs(), max_frames=job.max_frames)
-    return read_motion_bytes(job.motion.data, job.motion.filename, skeleton=None if sk is None else sk.data,
-                             skeleton_name=None if sk is None else sk.filename, options=options)
+def _keys(report: dict) -> tuple[int, ...]:
+    return tuple(int(k) for k in report["keyframes"])
