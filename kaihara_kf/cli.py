@@ -2,11 +2,16 @@
 
 Exit status: 0 ok, 2 bad input or arguments (one line on stderr, no traceback),
 3 an archive run where some clips failed, 1 an internal error (a bug: report it;
-set ``KAIHARA_KF_DEBUG=1`` for the traceback), 130 interrupted.
+set ``KAIHARA_KF_DEBUG=1`` for the traceback), 130 interrupted (Ctrl-C), 143
+stopped by SIGTERM (a scheduler, ``timeout``, a container stop): both stop the
+same way, with one line saying how far a run got.
 
 Each command is an ``_add_<name>`` (its options) and a ``_cmd_<name>`` (a thin
-call into :mod:`kaihara_kf.pipeline` or a shell module). Heavy modules are
-imported inside the commands so ``--help`` and ``select`` start fast.
+call into :mod:`kaihara_kf.pipeline` or a shell module). An error's message is
+neutral; :func:`kaihara_kf.options.describe` says the option that fixes it as a
+flag. The archive and service shells are imported by their commands (a third of
+the start-up time otherwise); the renderer, Dask and the web stack only where they
+are used, inside those modules. So ``--help`` and ``select`` start fast.
 """
 
 from __future__ import annotations
@@ -14,35 +19,44 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 from pathlib import Path
+
+from . import __version__
+from .errors import KaiharaError, UsageError
+from .inspection import format_inspection, inspect_file
+from .io import formats_text, is_motion
+from .io.export import write_features, write_positions
+from .options import OPTIONS, SETTINGS_GROUPS, check_option, describe
+from .pipeline import analyze, keyframes_report, load_clip, run_features, run_kinematics, summarize, write_summary
+from .render.thumbnails import run_thumbnails
+from .resources import assets_dir
+from .service.config import DEFAULT_MAX_FRAMES, DEFAULT_MAX_UPLOAD_BYTES, DEFAULT_TIMEOUT_S, ServiceConfig
 
 PROG = "kaihara-kf"
 
 
 # --- shared options -----------------------------------------------------------
 #
-# The read / selection / render options come from kaihara_kf.options.OPTIONS (the
-# table the service uses too): add_options() turns each into a flag whose type is
-# check_option, so ranges and choices are written once.
+# The read / selection / render options and the archive's run options come from
+# kaihara_kf.options.OPTIONS (the table the service uses too): add_options() turns
+# each into a flag whose type is check_option, so ranges, choices and defaults are
+# written once.
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors: ``kaihara-kf: error: ...`` and exit 2, no usage dump."""
 
     def error(self, message):  # noqa: D102 - argparse's hook
-        from .errors import UsageError
-
         command = self.prog[len(PROG):].strip()
         hint = f" (see {PROG} {command} --help)" if command else f" (see {PROG} --help)"
         raise UsageError(f"{command + ': ' if command else ''}{message}{hint}")
 
 
-def _option_type(name: str, flag: str):
-    from .options import check_option
-
+def _option_type(name: str):
     def convert(text: str):
-        return check_option(name, text, label=flag)
+        return check_option(name, text)  # a bad value: UsageError naming the option, said as its flag
 
     convert.__name__ = name  # argparse names the type in some messages
     return convert
@@ -51,30 +65,26 @@ def _option_type(name: str, flag: str):
 def add_options(parser: argparse.ArgumentParser, groups=(), *, names=(), exclude=()) -> None:
     """Add the :data:`kaihara_kf.options.OPTIONS` of ``groups`` (and the single ``names``) as flags.
 
-    Each flag is ``--name``, converted and range-checked by
-    :func:`kaihara_kf.options.check_option` (a bad value is a one-line
-    :class:`UsageError`, exit 2) and defaults to the option's default.
+    Each flag is the option's :attr:`~kaihara_kf.options.Option.flag`, converted and
+    range-checked by :func:`kaihara_kf.options.check_option` (a bad value is a one-line
+    :class:`UsageError`, exit 2), defaulting to the option's default; its help reads
+    that default from the table.
     """
-    from .options import OPTIONS
-
     for opt in OPTIONS:
         if (opt.group not in groups and opt.name not in names) or opt.name in exclude:
             continue
-        flag = "--" + opt.name.replace("_", "-")
-        kw = {"type": _option_type(opt.name, flag), "default": opt.default, "help": opt.help}
+        kw = {"type": _option_type(opt.name), "default": opt.default, "help": opt.help_text()}
         if opt.minimum is not None and opt.maximum is not None:
             kw["help"] += f"; {opt.minimum:g} to {opt.maximum:g}"
         if opt.kind == "choice":
             kw["metavar"] = "|".join(opt.allowed())
         elif opt.metavar:
             kw["metavar"] = opt.metavar
-        parser.add_argument(flag, dest=opt.name, **kw)
+        parser.add_argument(opt.flag, dest=opt.name, **kw)
 
 
 def option_values(args, groups=(), *, names=()) -> dict:
     """``{name: value}`` of the options of ``groups`` (and ``names``) present on ``args``."""
-    from .options import OPTIONS
-
     return {o.name: getattr(args, o.name) for o in OPTIONS
             if (o.group in groups or o.name in names) and hasattr(args, o.name)}
 
@@ -100,7 +110,7 @@ def _positive_float(text: str) -> float:
 
 
 def _add_motion_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("motion", metavar="MOTION", help="motion file (.amc, .bvh)")
+    p.add_argument("motion", metavar="MOTION", help=f"motion file ({formats_text()})")
     add_options(p, ("read",))
 
 
@@ -109,14 +119,10 @@ def _add_selection_args(p: argparse.ArgumentParser) -> None:
 
 
 def _load(args):
-    from .pipeline import load_clip
-
     return load_clip(args.motion, **option_values(args, ("read",)))
 
 
 def _analyse(args):
-    from .pipeline import analyze
-
     return analyze(_load(args), **option_values(args, ("select",)))
 
 
@@ -140,8 +146,6 @@ def _add_select(sub) -> None:
 
 
 def _cmd_select(args) -> int:
-    from .pipeline import keyframes_report
-
     analysis = _analyse(args)
     _warn(analysis.clip)
     report = keyframes_report(analysis)
@@ -162,9 +166,6 @@ def _add_positions(sub) -> None:
 
 
 def _cmd_positions(args) -> int:
-    from .io.export import write_positions
-    from .pipeline import run_kinematics
-
     clip = _load(args)
     _warn(clip)
     write_positions(run_kinematics(clip), args.output)
@@ -178,9 +179,6 @@ def _add_features(sub) -> None:
 
 
 def _cmd_features(args) -> int:
-    from .io.export import write_features
-    from .pipeline import run_features, run_kinematics
-
     clip = _load(args)
     _warn(clip)
     write_features(run_features(run_kinematics(clip)), args.output, clip.fps)
@@ -199,8 +197,6 @@ def _add_render(sub) -> None:
 
 
 def _cmd_render(args) -> int:
-    from .pipeline import summarize, write_summary
-
     summary = summarize(args.motion, **option_values(args, ("read", "select", "render")))
     _warn(summary.analysis.clip)
     out = Path(args.output)
@@ -212,7 +208,7 @@ def _add_thumbnail(sub) -> None:
     p = sub.add_parser("thumbnail", help="small strip images of the keyframes, one per clip, and a Markdown "
                                          "summary (for CI)")
     p.add_argument("inputs", nargs="+", metavar="MOTION|DIR|-",
-                   help="motion files (.amc, .bvh), folders, or - for paths on standard input "
+                   help=f"motion files ({formats_text()}), folders, or - for paths on standard input "
                         "(e.g. git diff --name-only; other and deleted paths are skipped with a note)")
     add_options(p, ("read",))  # --skeleton: for a single .amc input
     _add_selection_args(p)
@@ -227,8 +223,6 @@ def _add_thumbnail(sub) -> None:
 
 
 def _cmd_thumbnail(args) -> int:
-    from .render.thumbnails import run_thumbnails
-
     result = run_thumbnails(args.inputs, args.output, markdown=args.markdown, image_url=args.image_url,
                             **option_values(args, ("read", "select"), names=("view", "backend")),
                             json_sidecar=args.json)
@@ -242,24 +236,22 @@ def _cmd_thumbnail(args) -> int:
 def _add_demo(sub) -> None:
     p = sub.add_parser("demo", help="the archive runner over the built-in sample in assets/ (ends with index.html)")
     p.add_argument("-o", "--output", default="demo-out", metavar="DIR")
-    p.add_argument("--workers", type=_positive_int, metavar="N", help="local worker processes (default: one per core)")
-    add_options(p, names=("backend",))
+    add_options(p, names=("workers", "backend"))
     p.add_argument("--force", action="store_true", help="re-render even if DIR is up to date")
     p.add_argument("--assets", metavar="DIR", help=argparse.SUPPRESS)  # tests point it at other samples
 
 
 def _cmd_demo(args) -> int:
-    from .archive import run_archive
-    from .errors import UsageError
-    from .io import MOTION_SUFFIXES
-
-    from .resources import assets_dir
+    from .archive import ArchiveInterrupted, run_archive  # the archive shell: see the module docstring
 
     assets = Path(args.assets) if args.assets else assets_dir()
-    if not assets.is_dir() or not any(p.suffix.lower() in MOTION_SUFFIXES for p in assets.rglob("*")):
-        raise UsageError(f"no sample clips ({', '.join(MOTION_SUFFIXES)}) in {assets}: "
+    if not assets.is_dir() or not any(is_motion(p) for p in assets.rglob("*")):
+        raise UsageError(f"no sample clips ({formats_text()}) in {assets}: "
                          f"reinstall kaihara_kf (pip install --force-reinstall kaihara_kf)")
-    result = run_archive(assets, args.output, workers=args.workers, force=args.force, backend=args.backend)
+    try:
+        result = run_archive(assets, args.output, workers=args.workers, force=args.force, backend=args.backend)
+    except ArchiveInterrupted as exc:
+        return _interrupted(args, f"interrupted {exc}")
     _report_failures(result)
     print(result.index)
     return result.exit_code
@@ -275,51 +267,23 @@ def _add_archive(sub) -> None:
                                    "the nearest file winning.")
     p.add_argument("src", metavar="SRC")
     p.add_argument("out", metavar="OUT")
-    p.add_argument("--workers", type=_positive_int, metavar="N",
-                   help="local worker processes (default: one per core)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler, e.g. tcp://127.0.0.1:8786")
-    p.add_argument("--scene", default="default", metavar="NAME|PATH", help="render preset for the sheets")
     p.add_argument("--force", action="store_true", help="redo clips that are up to date")
-    p.add_argument("--backend", choices=("osmesa", "egl"), help="OpenGL backend of the workers (default osmesa)")
-    p.add_argument("--timeout", type=_positive_float, metavar="S",
-                   help="per-clip time limit in seconds; past it the clip fails alone (default 600)")
-    p.add_argument("--max-mb", type=_positive_float, metavar="MB",
-                   help="largest motion or skeleton file read (default 256)")
-    p.add_argument("--max-frames", type=_positive_int, default=1_000_000, metavar="N",
-                   help="most frames a clip may have, checked while reading (default 1000000)")
-    # Reader and selection options (the table in options.py), for every clip; a
-    # kaihara.toml in a folder of SRC overrides them for that folder and below.
-    from .options import OPTIONS, check_option
-
-    def checked(name):
-        def convert(text):
-            from .errors import UsageError
-
-            try:
-                return check_option(name, text, label=f"--{name}")
-            except UsageError as exc:
-                raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[-1]) from None
-        return convert
-
-    for opt in OPTIONS:
-        if opt.group in ("read", "select"):
-            p.add_argument(f"--{opt.name}", type=checked(opt.name), help=opt.help,
-                           metavar=opt.metavar or "|".join(opt.allowed() or ()) or None)
+    # The run's own flags (workers, scheduler, limits), the scene and backend, then the
+    # reader and selection options for every clip (kaihara.toml overrides them per folder).
+    add_options(p, ("run",), names=("scene", "backend"))
+    add_options(p, SETTINGS_GROUPS)
 
 
 def _cmd_archive(args) -> int:
-    from .archive import ArchiveInterrupted, run_archive
-    from .archive.settings import KEYS
+    from .archive import ArchiveInterrupted, run_archive  # the archive shell: see the module docstring
 
     try:
         result = run_archive(args.src, args.out, workers=args.workers, scheduler=args.scheduler,
                              scene=args.scene, force=args.force, backend=args.backend,
-                             options={k: getattr(args, k) for k in KEYS}, timeout_s=args.timeout,
-                             max_bytes=None if args.max_mb is None else int(args.max_mb * 1024 * 1024),
-                             max_frames=args.max_frames)
+                             options=option_values(args, SETTINGS_GROUPS), timeout_s=args.timeout,
+                             max_bytes=int(args.max_mb * 1024 * 1024), max_frames=args.max_frames)
     except ArchiveInterrupted as exc:
-        print(f"{PROG}: interrupted {exc}", file=sys.stderr)
-        return 130
+        return _interrupted(args, f"interrupted {exc}")
     _report_failures(result)
     print(result.index)
     return result.exit_code
@@ -345,27 +309,29 @@ def _add_serve(sub) -> None:
             raise argparse.ArgumentTypeError(f"must be from 0 to 65535, got {value}")
         return value
 
+    mb = 1024 * 1024
     p = sub.add_parser("serve", help="run the HTTP service (needs the 'service' extra)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
     p.add_argument("--workers", type=_positive_int, metavar="N", help="render worker processes (default: CPU count)")
-    p.add_argument("--max-upload-mb", type=_positive_float, default=50.0, metavar="MB",
-                   help="largest accepted request body (default 50)")
-    p.add_argument("--max-frames", type=_positive_int, default=100_000, metavar="N",
-                   help="longest accepted clip in frames (default 100000)")
-    p.add_argument("--timeout", type=_positive_float, default=120.0, metavar="S",
-                   help="per-request time limit in seconds; past it 503/504 (default 120)")
+    p.add_argument("--max-upload-mb", type=_positive_float, default=DEFAULT_MAX_UPLOAD_BYTES / mb, metavar="MB",
+                   help=f"largest accepted request body (default {DEFAULT_MAX_UPLOAD_BYTES / mb:g})")
+    p.add_argument("--max-frames", type=_positive_int, default=DEFAULT_MAX_FRAMES, metavar="N",
+                   help=f"longest accepted clip in frames (default {DEFAULT_MAX_FRAMES:,})")
+    p.add_argument("--timeout", type=_positive_float, default=DEFAULT_TIMEOUT_S, metavar="S",
+                   help=f"per-request time limit in seconds; past it 503/504 (default {DEFAULT_TIMEOUT_S:g})")
     p.add_argument("--log-level", choices=("critical", "error", "warning", "info", "debug"), default="info")
     p.add_argument("--log-format", choices=("text", "json"), default="text",
                    help="access log lines: text, or one JSON object per line (default text)")
-    p.add_argument("--grace", type=_positive_float, default=30.0, metavar="S",
-                   help="on SIGTERM/SIGINT, seconds requests in flight may take to finish (default 30)")
+    p.add_argument("--grace", type=_positive_float, default=ServiceConfig.grace_s, metavar="S",
+                   help=f"on SIGTERM/SIGINT, seconds requests in flight may take to finish "
+                        f"(default {ServiceConfig.grace_s:g})")
     p.add_argument("--root-path", default="", metavar="PREFIX",
                    help="URL prefix a reverse proxy serves this under, e.g. /kaihara (default: none)")
 
 
 def _cmd_serve(args) -> int:
-    from .service import ServiceConfig, serve
+    from .service import serve  # the service shell: see the module docstring
 
     config = ServiceConfig(workers=args.workers, max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
                            max_frames=args.max_frames, timeout_s=args.timeout, grace_s=args.grace,
@@ -380,9 +346,7 @@ def _add_inspect(sub) -> None:
 
 
 def _cmd_inspect(args) -> int:
-    from .inspection import format_inspection, inspect_file
-
-    info = inspect_file(args.motion, args.skeleton, fps=args.fps, unit=args.unit, up=args.up, mapping=args.mapping)
+    info = inspect_file(args.motion, **option_values(args, ("read",)))
     print(json.dumps(info.to_dict()) if args.json else format_inspection(info))
     return 0
 
@@ -393,8 +357,6 @@ _COMMANDS = ("select", "positions", "features", "render", "thumbnail", "demo", "
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
-
     parser = _Parser(
         prog=PROG,
         description="Logical keyframes of motion-capture clips (Kaihara et al. 2007), rendered headless.",
@@ -407,20 +369,59 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv=None) -> int:
-    from .errors import KaiharaError
+class _Stop:
+    """SIGTERM stops a command as Ctrl-C does (one line, nothing half-written); remembers which came.
 
+    ``serve`` drains on SIGTERM itself and does not use this.
+    """
+
+    def __init__(self):
+        self.signum = signal.SIGINT
+        self.previous = None
+
+    def __enter__(self) -> "_Stop":
+        try:
+            self.previous = signal.signal(signal.SIGTERM, self._handler)
+        except ValueError:  # not the main thread (an embedding program): leave signals alone
+            self.previous = None
+        return self
+
+    def _handler(self, signum, frame):
+        self.signum = signum
+        raise KeyboardInterrupt
+
+    def __exit__(self, *exc) -> None:
+        if self.previous is not None:
+            signal.signal(signal.SIGTERM, self.previous)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + int(self.signum)  # 130 for SIGINT, 143 for SIGTERM, as a shell reports them
+
+
+def _interrupted(args, line: str) -> int:
+    print(f"{PROG}: {line}", file=sys.stderr)
+    stop = getattr(args, "_stop", None)
+    return stop.exit_code if stop is not None else 130
+
+
+def main(argv=None) -> int:
+    stop = _Stop()
     try:
         args = build_parser().parse_args(argv)
-        return int(getattr(sys.modules[__name__], f"_cmd_{args.command}")(args) or 0)
+        if args.command == "serve":
+            return int(_cmd_serve(args) or 0)
+        with stop:
+            args._stop = stop
+            return int(getattr(sys.modules[__name__], f"_cmd_{args.command}")(args) or 0)
     except KaiharaError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {describe(exc, 'cli')}", file=sys.stderr)
         return exc.exit_code
     except SystemExit as exc:  # --help, --version: argparse's own exit
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
+        return stop.exit_code
     except BrokenPipeError:
         return 0
     except Exception as exc:  # a bug, not bad input: still one line unless debugging

@@ -1,7 +1,7 @@
 """The archive runner: one summary per clip under a source tree, resumable, on Dask.
 
-``run_archive(SRC, OUT)`` walks SRC for motions (every suffix in
-:data:`kaihara_kf.io.MOTION_SUFFIXES`; an ``.amc`` brings its subject's ``.asf``),
+``run_archive(SRC, OUT)`` walks SRC for motions (every format of :data:`kaihara_kf.io.FORMATS`;
+one that needs a skeleton, e.g. ``.amc``, brings it by the table's companion rule),
 renders a sheet, a JSON sidecar and a small thumbnail per clip into OUT,
 mirroring SRC's folders, and writes ``OUT/manifest.jsonl`` (one record per clip)
 and ``OUT/index.html`` (a static gallery that works from the file system).
@@ -11,8 +11,8 @@ The package, along its seams:
 ======================  =========================================================
 :mod:`.discover`        what under SRC is read (regular files inside SRC only), bounded reads
 :mod:`.settings`        command-line options and per-folder ``kaihara.toml``
-:mod:`.task`            the worker's job: bytes in, :class:`ClipResult` out
-:mod:`.engine`          Dask: one clip per worker thread, retries alone, per-clip timeout
+:mod:`.task`            the worker's job: bytes in (``pipeline.summarize_bytes``), :class:`ClipResult` out
+:mod:`.engine`          Dask: one clip per worker thread, retries alone, per-clip timeout, quiet stops
 :mod:`.outputs`         a clip's files as one group; the sweep of a killed run's temp files
 :mod:`.manifest`        :class:`ManifestRecord`, ``manifest.jsonl`` and its journal
 :mod:`.progress`        the bar / plain progress lines
@@ -41,7 +41,7 @@ How it stays cheap and safe:
   shared out between them; each keeps one renderer (one GL context) for all its clips.
 
 Dask, Pillow and the renderer are imported only inside the functions that need
-them; importing this package costs nothing beyond the standard library.
+them (heavy, and optional extras); importing this package loads none of them.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Finding the clips under SRC, and reading their bytes safely.
 
-What is read: regular files inside SRC with a motion suffix
-(:data:`kaihara_kf.io.MOTION_SUFFIXES`). A symbolic link is followed only when
+What is read: regular files inside SRC with a motion suffix of
+:data:`kaihara_kf.io.FORMATS`. A symbolic link is followed only when
 its target stays inside SRC (a link to ``/etc/passwd`` or ``/dev/zero`` is
 never opened); devices, FIFOs and sockets are never opened, whatever their
 name. Everything left out that a user may have meant is a *note* (one line
@@ -20,13 +20,15 @@ import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..io import companion_skeletons, format_for, is_motion
 from ..io._text import file_kind
-from .settings import SETTINGS_FILE, FolderSettings, folder_settings
+from ..options import ARCHIVE_MAX_BYTES, spelling
+from .settings import FolderSettings, folder_settings
 
 __all__ = ["ClipSource", "Discovery", "discover", "read_bounded", "Unreadable", "MAX_FILE_BYTES"]
 
-#: Largest motion or skeleton file read by default (``--max-mb``).
-MAX_FILE_BYTES = 256 * 1024 * 1024
+#: Largest motion or skeleton file read by default (the ``max_mb`` option).
+MAX_FILE_BYTES = ARCHIVE_MAX_BYTES
 
 
 @dataclass(frozen=True)
@@ -35,7 +37,8 @@ class ClipSource:
 
     source : path relative to SRC, '/'-separated (the clip's identity in the manifest).
     motion : real path of the motion file (inside SRC; a link's target).
-    skeleton : real path of its skeleton (``.amc``), or None (``.bvh``, or not found).
+    skeleton : real path of its skeleton (formats that need one, e.g. ``.amc``), or None
+        (formats that carry their own, e.g. ``.bvh``, or not found).
     skeleton_error : why a needed skeleton is missing (then the clip fails without rendering).
     stem : output base name relative to OUT (``sub/02_01`` → ``sub/02_01.png`` ...).
     settings : the command line and ``kaihara.toml`` options that apply here.
@@ -68,8 +71,6 @@ class Unreadable(Exception):
 
 def discover(src: str | os.PathLike, exclude: str | os.PathLike | None = None, *, settings: FolderSettings | None = None) -> Discovery:
     """Every motion under ``src`` (see the module docstring); ``exclude`` (OUT) is not walked."""
-    from ..io import MOTION_SUFFIXES
-
     root = Path(os.path.realpath(src))
     out = None if exclude is None else Path(os.path.realpath(exclude))
     base = settings or FolderSettings()
@@ -89,17 +90,16 @@ def discover(src: str | os.PathLike, exclude: str | os.PathLike | None = None, *
         subdirs = []
         for entry in entries:
             rel = f"{rel_dir}/{entry.name}" if rel_dir else entry.name
-            suffix = os.path.splitext(entry.name)[1].lower()
-            is_motion = suffix in MOTION_SUFFIXES
+            motion = is_motion(entry.name)
             if entry.name.startswith("."):
-                if is_motion or _is_dir(entry):
+                if motion or _is_dir(entry):
                     hidden.append(rel + ("/" if _is_dir(entry) else ""))
                 continue
             try:
                 if entry.is_symlink():
                     target = Path(os.path.realpath(entry.path))
                     if not _inside(target, root):
-                        if is_motion or _is_dir(entry, follow=True):
+                        if motion or _is_dir(entry, follow=True):
                             notes.append(f"{rel}: a link to outside SRC: not read")
                         continue
                     if out is not None and _inside(target, out):
@@ -109,7 +109,7 @@ def discover(src: str | os.PathLike, exclude: str | os.PathLike | None = None, *
                     target = Path(entry.path)
                     st = entry.stat(follow_symlinks=False)
             except OSError as exc:
-                if is_motion:
+                if motion:
                     notes.append(f"{rel}: cannot read: {exc.strerror or exc}")
                 continue
             if stat.S_ISDIR(st.st_mode):
@@ -119,7 +119,7 @@ def discover(src: str | os.PathLike, exclude: str | os.PathLike | None = None, *
                     notes.append(f"{rel}/: a link to a folder above it: not walked")
                 else:
                     subdirs.append((target, rel, above | {target}))
-            elif is_motion:
+            elif motion:
                 if stat.S_ISREG(st.st_mode):
                     found.append((rel, Path(entry.path), target, here))
                 else:
@@ -140,10 +140,10 @@ def discover(src: str | os.PathLike, exclude: str | os.PathLike | None = None, *
     clips = []
     for rel, link, real, here in found:
         folder, _, name = rel.rpartition("/")
-        stem_name, suffix = os.path.splitext(name)
+        stem_name = os.path.splitext(name)[0]
         base_name = name if stems[(folder, stem_name.lower())] > 1 else stem_name
         skeleton, why = None, None
-        if suffix.lower() == ".amc":
+        if format_for(name).needs_skeleton:
             skeleton, why = (here.skeleton, None) if here.skeleton is not None else _safe_companion(link, root)
         clips.append(ClipSource(source=rel, motion=real, skeleton=skeleton, skeleton_error=why,
                                 stem=f"{folder}/{base_name}" if folder else base_name, settings=here))
@@ -151,10 +151,8 @@ def discover(src: str | os.PathLike, exclude: str | os.PathLike | None = None, *
 
 
 def _safe_companion(motion: Path, root: Path) -> tuple[Path | None, str | None]:
-    """The skeleton an ``.amc`` needs: io's companion rule, each candidate held to SRC's rules
+    """The skeleton a motion needs: io's companion rule, each candidate held to SRC's rules
     (regular file, a link only when it stays inside SRC)."""
-    from ..io import companion_skeletons
-
     candidates = companion_skeletons(motion)
     for cand in candidates:
         try:
@@ -172,9 +170,9 @@ def _safe_companion(motion: Path, root: Path) -> tuple[Path | None, str | None]:
         if stat.S_ISREG(st.st_mode):
             return real, None
     tried = ", ".join(dict.fromkeys(c.name for c in candidates))
-    return None, (f"{motion.name}: no skeleton: tried {tried} beside it (and the folder's only .asf: "
-                  f"none or several); put one there, or name it with --skeleton or "
-                  f"'skeleton = ...' in a {SETTINGS_FILE}")
+    suffix = format_for(motion).skeleton_suffix
+    return None, (f"{motion.name}: no skeleton: tried {tried} beside it (and the folder's only {suffix}: "
+                  f"none or several); put one there, or name it ({spelling('skeleton', 'archive')})")
 
 
 def read_bounded(path: Path, limit: int, shown: str) -> bytes:
@@ -214,7 +212,7 @@ def read_bounded(path: Path, limit: int, shown: str) -> bytes:
 def _too_big(shown: str, size: int, limit: int) -> str:
     mb = 1024 * 1024
     return (f"{shown}: {size / mb:.1f} MB, more than the {limit / mb:g} MB read per file; "
-            f"raise the limit with --max-mb")
+            f"raise the limit ({spelling('max_mb', 'archive')})")
 
 
 def _is_dir(entry, follow: bool = False) -> bool:

@@ -14,6 +14,7 @@ import os
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
+from ..errors import OutputError
 from ..io.fsutil import atomic_write_text
 
 __all__ = ["MANIFEST", "JOURNAL", "ManifestRecord", "read_records", "previous_records", "write_manifest",
@@ -145,19 +146,25 @@ def write_manifest(out: Path, records) -> Path:
 
 
 class Journal:
-    """Append-only, fsynced per record: what a killed run had finished."""
+    """Append-only, fsynced per record: what a killed run had finished.
+
+    Each record is one ``os.write`` on an ``O_APPEND`` descriptor, so nothing is
+    buffered: a write the disk refuses (full, over the file-size limit) fails that
+    record only, and closing never fails. After a refused or short write the next
+    record starts on a new line, so one torn line costs one record.
+    """
 
     def __init__(self, out: Path):
         self.path = out / JOURNAL
-        self.fh = None
+        self.fd: int | None = None
+        self.torn = False
 
     def __enter__(self) -> "Journal":
-        from ..errors import UsageError
-
+        flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND | getattr(os, "O_CLOEXEC", 0)
         try:
-            self.fh = open(self.path, "a", encoding="utf-8")
+            self.fd = os.open(self.path, flags, 0o644)
         except OSError as exc:
-            raise UsageError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise OutputError(self.path, exc.strerror or str(exc)) from None
         return self
 
     def append(self, rec: ManifestRecord) -> str | None:
@@ -166,17 +173,23 @@ class Journal:
         A full disk must not stop the run: the record is still in the final manifest,
         only a killed run would redo the clip.
         """
+        data = (("\n" if self.torn else "") + rec.to_json() + "\n").encode("utf-8")
         try:
-            self.fh.write(rec.to_json() + "\n")
-            self.fh.flush()
-            os.fsync(self.fh.fileno())
+            written = os.write(self.fd, data)
+            if written == len(data):
+                os.fsync(self.fd)
+                self.torn = False
+                return None
+            self.torn = True
+            return f"cannot write {self.path}: short write ({written} of {len(data)} bytes)"
         except OSError as exc:
+            self.torn = True
             return f"cannot write {self.path}: {exc.strerror or exc}"
-        return None
 
     def __exit__(self, *exc) -> None:
-        if self.fh is not None:
-            self.fh.close()
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
 
     def remove(self) -> None:
         self.path.unlink(missing_ok=True)

@@ -20,7 +20,7 @@ class Progress:
         self.bar = None
         if (isatty() if tty is None else tty) and total:
             try:
-                from tqdm import tqdm
+                from tqdm import tqdm  # optional: plain lines without it
             except ImportError:
                 tqdm = None
             if tqdm is not None:

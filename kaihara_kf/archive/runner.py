@@ -12,11 +12,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TextIO
 
+from .. import __version__
 from ..errors import OutputError, UsageError
+from ..io import formats_text
+from ..options import ARCHIVE_MAX_FRAMES, BACKENDS, check_option
+from ..render.scenes import load_scene
 from .discover import MAX_FILE_BYTES, ClipSource, Unreadable, discover, read_bounded
 from .engine import DEFAULT_TIMEOUT_S, EngineInfo, run_jobs
 from .gallery import INDEX, write_gallery
-from .manifest import MANIFEST, Journal, ManifestRecord, previous_records, write_manifest
+from .manifest import JOURNAL, MANIFEST, Journal, ManifestRecord, previous_records, write_manifest
 from .outputs import clip_outputs, sweep_parts, write_clip_files
 from .progress import Progress
 from .settings import root_settings
@@ -26,8 +30,8 @@ __all__ = ["ArchiveResult", "ArchiveInterrupted", "run_archive", "clip_hash", "o
            "ARCHIVE_FORMAT"]
 
 LOCK = ".archive.lock"
-#: Most frames a clip may have by default (about 2.3 hours at 120 fps; memory grows with it).
-DEFAULT_MAX_FRAMES = 1_000_000
+#: Most frames a clip may have by default (:data:`kaihara_kf.options.ARCHIVE_MAX_FRAMES`).
+DEFAULT_MAX_FRAMES = ARCHIVE_MAX_FRAMES
 #: Bumped when the archive's own outputs change shape (part of every hash).
 ARCHIVE_FORMAT = 2  # 2: card and preview beside each sheet (earlier archives re-render)
 
@@ -67,8 +71,6 @@ class ArchiveResult:
 
 def options_key(scene, backend: str | None) -> dict:
     """Everything besides the input files and clip options that changes a clip's outputs."""
-    from .. import __version__
-
     return {
         "version": __version__,
         "archive_format": ARCHIVE_FORMAT,
@@ -113,143 +115,177 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
         names from :data:`kaihara_kf.archive.settings.KEYS`); ``kaihara.toml`` files override
         them per folder.
     timeout_s : per-clip time limit (default :data:`DEFAULT_TIMEOUT_S`).
-    max_bytes : largest motion or skeleton file read (default 256 MiB).
+    max_bytes : largest motion or skeleton file read (default :data:`MAX_FILE_BYTES`, 256 MiB).
     max_frames : most frames a clip may have (checked while parsing; None: no bound).
     work : for tests, a picklable stand-in for :func:`kaihara_kf.archive.task.summarise_bytes`.
+
+    Raises :class:`ArchiveInterrupted` on Ctrl-C (and, from the CLI, SIGTERM), with how
+    far the run got; :class:`~kaihara_kf.errors.OutputError` naming the path when OUT's
+    own files (the journal, the manifest, the gallery) cannot be written.
     """
     t_start = time.perf_counter()
-    src_p, out_p = Path(src), Path(out)
-    if not src_p.is_dir():
-        raise UsageError(f"{src}: not a folder (SRC must be the folder to walk)")
-    if workers is not None and scheduler is not None:
-        raise UsageError("give either --workers (local cluster) or --scheduler (existing cluster), not both")
-    if workers is not None and workers < 1:
-        raise UsageError(f"--workers must be at least 1, got {workers}")
-    if timeout_s is not None and not (0 < timeout_s < float("inf")):
-        raise UsageError(f"--timeout must be a positive number of seconds, got {timeout_s}")
-    timeout_s = DEFAULT_TIMEOUT_S if timeout_s is None else float(timeout_s)
-    max_bytes = MAX_FILE_BYTES if max_bytes is None else int(max_bytes)
-    from ..render.backend import BACKENDS
-
-    if backend is not None and backend not in BACKENDS:
-        raise UsageError(f"unknown render backend '{backend}'; choose one of {', '.join(BACKENDS)}")
-    src_p = Path(os.path.realpath(src_p))
-    out_p = Path(os.path.realpath(out_p))
-    if out_p == src_p:
-        raise UsageError("OUT must differ from SRC")
-    if out_p.exists() and not out_p.is_dir():
-        raise UsageError(f"{out}: exists and is not a folder")
+    run = _Run.checked(src, out, workers=workers, scheduler=scheduler, backend=backend, timeout_s=timeout_s,
+                       max_bytes=max_bytes, max_frames=max_frames, work=work)
     scene_obj = _resolve_scene(scene)
-    found = discover(src_p, exclude=out_p, settings=root_settings(options))
+    found = discover(run.src, exclude=run.out, settings=root_settings(options))
     clips = list(found.clips)
-    stream = progress_stream or sys.stderr
-    if progress:
-        for note in found.notes:
-            print(f"archive: note: {note}", file=stream, flush=True)
+    say = _Say(progress_stream or sys.stderr, progress)
+    for note in found.notes:
+        say(f"note: {note}")
     if not clips:
-        from ..io import MOTION_SUFFIXES
-
-        raise UsageError(f"{src}: no motion files ({', '.join(MOTION_SUFFIXES)}) found")
-
+        raise UsageError(f"{src}: no motion files ({formats_text()}) found")
     try:
-        out_p.mkdir(parents=True, exist_ok=True)
+        run.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise UsageError(f"cannot create {out_p}: {exc.strerror or exc}") from None
-    with _Lock(out_p / LOCK):
-        prev = previous_records(out_p)
-        _sweep(out_p, src_p, clips, prev)
-        if force:
-            prev = {}
-        base_key = options_key(scene_obj, backend)
-        mapping_digest = _digest_cache(max_bytes)
-        records: dict[str, ManifestRecord] = {}
-        todo: list[tuple[ClipSource, str, int]] = []
-        for clip in clips:
-            try:
-                motion, skeleton = _read_inputs(clip, src_p, max_bytes)
-            except Unreadable as exc:
-                records[clip.source] = _record(clip, src_p, status="failed", error=str(exc),
-                                               error_kind="unreadable", retry=True, seconds=0.0)
-                continue
-            digest = clip_hash(motion, skeleton, _clip_options_key(clip, base_key, mapping_digest))
-            old = prev.get(clip.source)
-            if _reusable(old, digest, out_p, timeout_s):
-                records[clip.source] = old.carried()
-            elif clip.skeleton_error:
-                records[clip.source] = _record(clip, src_p, hash=digest, status="failed",
-                                               error=clip.skeleton_error, error_kind="invalid_input",
-                                               retry=False, seconds=0.0)
-            else:
-                todo.append((clip, digest, len(motion)))
-            del motion, skeleton
-        # Longest first: the big clips do not end up alone at the tail of the run.
-        todo.sort(key=lambda t: (-t[2], t[0].source))
-
-        if progress:
-            print(f"archive: {len(clips)} clips under {src_p}, {len(todo)} to render",
-                  file=stream, flush=True)
-        bar = Progress(len(todo), stream, progress_interval) if progress and todo else None
+        raise OutputError(run.out, exc.strerror or str(exc)) from None
+    with _Lock(run.out / LOCK):
+        prev = previous_records(run.out)
+        _sweep(run.out, run.src, clips, prev)
+        records, todo = _plan(run, clips, {} if force else prev, options_key(scene_obj, backend))
+        say(f"{len(clips)} clips under {run.src}, {len(todo)} to render")
         engine = None
-        said: set[str] = set()
-        try:
-            if todo:
-                from .. import __version__
-
-                with Journal(out_p) as journal:
-                    items = [(ClipJob(source=c.source, motion_name=c.motion_name,
-                                      skeleton_name=None if c.skeleton is None else c.skeleton.name,
-                                      hash=d, backend=backend, version=__version__,
-                                      options=c.settings.options, max_bytes=max_bytes,
-                                      max_frames=max_frames), c) for c, d, _ in todo]
-
-                    def finished(clip: ClipSource, result: ClipResult) -> None:
-                        rec = _store(clip, result, src_p, out_p, timeout_s)
-                        records[clip.source] = rec
-                        problem = journal.append(rec)
-                        if problem and progress and problem not in said:
-                            said.add(problem)
-                            print(f"archive: warning: {problem}; a killed run would redo these clips",
-                                  file=stream, flush=True)
-                        if bar is not None:
-                            bar.update(rec.status == "failed")
-
-                    engine = run_jobs(items, finished, load=lambda c: _read_inputs(c, src_p, max_bytes),
-                                      workers=workers, scheduler=scheduler, scene=scene_obj, work=work,
-                                      timeout_s=timeout_s)
-        except KeyboardInterrupt:
-            if bar is not None:
-                bar.close()
-                bar = None
-            raise ArchiveInterrupted(f"after {len(records)} of {len(clips)} clips; "
-                                     f"run the same command again to finish the rest") from None
-        finally:
-            if bar is not None:
-                bar.close()
-
+        if todo:
+            engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips))
         ordered = [records[c.source] for c in clips if c.source in records]
-        try:
-            manifest = write_manifest(out_p, ordered)
-            index = write_gallery(out_p, [r.to_dict() for r in ordered], title=src_p.name, scene=scene)
-        except OSError as exc:
-            raise UsageError(f"cannot write {getattr(exc, 'filename', None) or out_p}: "
-                             f"{exc.strerror or exc}") from None
-        # The manifest now holds everything the journal did.
-        (out_p / Journal(out_p).path.name).unlink(missing_ok=True)
+        manifest, index = _write_index(run, ordered, scene)
 
-    result = ArchiveResult(out=out_p, index=index, manifest=manifest, records=ordered,
+    result = ArchiveResult(out=run.out, index=index, manifest=manifest, records=ordered,
                            rendered=len(todo), seconds=time.perf_counter() - t_start, engine=engine,
                            notes=found.notes)
-    if progress:
-        print(f"archive: {len(ordered)} clips: {result.count('ok')} rendered, "
-              f"{result.count('skipped')} up to date, {result.count('failed')} failed "
-              f"in {result.seconds:.1f} s", file=stream, flush=True)
+    say(f"{len(ordered)} clips: {result.count('ok')} rendered, {result.count('skipped')} up to date, "
+        f"{result.count('failed')} failed in {result.seconds:.1f} s")
     return result
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What one run was asked, checked: real paths of SRC and OUT, the cluster, the limits."""
+
+    src: Path
+    out: Path
+    workers: int | None
+    scheduler: str | None
+    backend: str | None
+    timeout_s: float
+    max_bytes: int
+    max_frames: int | None
+    work: Callable | None
+
+    @classmethod
+    def checked(cls, src, out, *, workers, scheduler, backend, timeout_s, max_bytes, max_frames, work) -> "_Run":
+        """The arguments checked as the command line checks them (library callers get the same errors)."""
+        if not Path(src).is_dir():
+            raise UsageError(f"{src}: not a folder (SRC must be the folder to walk)")
+        if workers is not None and scheduler is not None:
+            raise UsageError("workers (a local cluster) and scheduler (an existing cluster) exclude each "
+                             "other: give one, not both")
+        check_option("workers", workers)
+        check_option("timeout", timeout_s)
+        if backend is not None and backend not in BACKENDS:
+            raise UsageError(f"backend '{backend}': unknown render backend; choose one of {', '.join(BACKENDS)}",
+                             option="backend")
+        src_p, out_p = Path(os.path.realpath(src)), Path(os.path.realpath(out))
+        if out_p == src_p:
+            raise UsageError("OUT must differ from SRC")
+        if out_p.exists() and not out_p.is_dir():
+            raise UsageError(f"{out}: exists and is not a folder")
+        return cls(src=src_p, out=out_p, workers=workers, scheduler=scheduler, backend=backend,
+                   timeout_s=DEFAULT_TIMEOUT_S if timeout_s is None else float(timeout_s),
+                   max_bytes=MAX_FILE_BYTES if max_bytes is None else int(max_bytes),
+                   max_frames=max_frames, work=work)
+
+    def inputs(self, clip: ClipSource) -> tuple[bytes, bytes | None]:
+        return _read_inputs(clip, self.src, self.max_bytes)
+
+
+class _Say:
+    """The run's lines on stderr (``archive: ...``), each said once; silent without progress."""
+
+    def __init__(self, stream: TextIO, on: bool):
+        self.stream, self.on, self.said = stream, on, set()
+
+    def __call__(self, line: str, *, once: bool = False) -> None:
+        if not self.on or (once and line in self.said):
+            return
+        self.said.add(line)
+        print(f"archive: {line}", file=self.stream, flush=True)
+
+
+def _plan(run: _Run, clips, prev: dict, base_key: dict):
+    """Which clips are up to date (their records carried), fail before rendering, or are to render.
+
+    Returns ``(records, todo)``; ``todo`` is ``(clip, hash, motion size)``, longest first so the
+    big clips do not end up alone at the tail of the run.
+    """
+    mapping_digest = _digest_cache(run.max_bytes)
+    records: dict[str, ManifestRecord] = {}
+    todo: list[tuple[ClipSource, str, int]] = []
+    for clip in clips:
+        try:
+            motion, skeleton = run.inputs(clip)
+        except Unreadable as exc:
+            records[clip.source] = _record(clip, run.src, status="failed", error=str(exc),
+                                           error_kind="unreadable", retry=True, seconds=0.0)
+            continue
+        digest = clip_hash(motion, skeleton, _clip_options_key(clip, base_key, mapping_digest))
+        old = prev.get(clip.source)
+        if _reusable(old, digest, run.out, run.timeout_s):
+            records[clip.source] = old.carried()
+        elif clip.skeleton_error:
+            records[clip.source] = _record(clip, run.src, hash=digest, status="failed",
+                                           error=clip.skeleton_error, error_kind="invalid_input",
+                                           retry=False, seconds=0.0)
+        else:
+            todo.append((clip, digest, len(motion)))
+        del motion, skeleton
+    todo.sort(key=lambda t: (-t[2], t[0].source))
+    return records, todo
+
+
+def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: float, *, total: int):
+    """Run the clips to render on the cluster, storing and journaling each as it finishes."""
+    bar = Progress(len(todo), say.stream, interval) if say.on else None
+    items = [(ClipJob(source=c.source, motion_name=c.motion_name,
+                      skeleton_name=None if c.skeleton is None else c.skeleton.name,
+                      hash=d, backend=run.backend, version=__version__, options=c.settings.options,
+                      max_bytes=run.max_bytes, max_frames=run.max_frames), c) for c, d, _ in todo]
+    try:
+        with Journal(run.out) as journal:
+            def finished(clip: ClipSource, result: ClipResult) -> None:
+                rec = _store(clip, result, run.src, run.out, run.timeout_s)
+                records[clip.source] = rec
+                problem = journal.append(rec)
+                if problem:
+                    say(f"warning: {problem}; a killed run would redo these clips", once=True)
+                if bar is not None:
+                    bar.update(rec.status == "failed")
+
+            return run_jobs(items, finished, load=run.inputs, workers=run.workers, scheduler=run.scheduler,
+                            scene=scene_obj, work=run.work, timeout_s=run.timeout_s)
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()
+            bar = None
+        raise ArchiveInterrupted(f"after {len(records)} of {total} clips; "
+                                 f"run the same command again to finish the rest") from None
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _write_index(run: _Run, ordered: list, scene) -> tuple[Path, Path]:
+    """The manifest and the gallery; then the journal goes (the manifest holds all it did)."""
+    manifest = write_manifest(run.out, ordered)
+    try:
+        index = write_gallery(run.out, [r.to_dict() for r in ordered], title=run.src.name, scene=scene)
+    except OSError as exc:  # the gallery's reads of the clips' sidecars and images
+        raise OutputError(getattr(exc, "filename", None) or run.out, exc.strerror or str(exc)) from None
+    Journal(run.out).remove()
+    return manifest, index
 
 
 def _resolve_scene(scene: str):
     """Load the preset here: a bad one is exit 2 before any work, and workers get it whole."""
-    from ..render.scenes import load_scene
-
     return load_scene(scene)
 
 
@@ -335,8 +371,6 @@ def _store(clip: ClipSource, result: ClipResult, src: Path, out: Path, timeout_s
 
 def _sweep(out: Path, src: Path, clips, prev) -> None:
     """Temporary files of a killed run: only this runner's names, in its output folders."""
-    from .manifest import JOURNAL
-
     names: dict[str, set[str]] = {"": {MANIFEST, INDEX, JOURNAL}}
     stems = [c.stem for c in clips]
     for rec in prev.values():
@@ -364,7 +398,7 @@ class _Lock:
         try:
             self.fh = open(self.path, "a")
         except OSError as exc:
-            raise UsageError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise OutputError(self.path, exc.strerror or str(exc)) from None
         try:
             fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

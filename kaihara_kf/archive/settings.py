@@ -24,65 +24,38 @@ from __future__ import annotations
 
 import os
 import stat
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ..errors import UsageError
+from ..io import FORMATS, skeleton_suffixes
+from ..io.mapping import load_mapping
+from ..options import SETTINGS_FILE, SETTINGS_GROUPS, RequestOptions, check_option, names
 
 __all__ = ["SETTINGS_FILE", "KEYS", "ClipOptions", "FolderSettings", "root_settings", "folder_settings"]
 
-SETTINGS_FILE = "kaihara.toml"
 #: Largest settings file read (a settings file is a few lines).
 MAX_SETTINGS_BYTES = 64 * 1024
 
+#: The keys a settings file (and the command line, for every clip) may set.
+KEYS: tuple[str, ...] = names(*SETTINGS_GROUPS)
 
-def _keys() -> tuple[str, ...]:
-    from ..options import OPTIONS
-
-    return tuple(o.name for o in OPTIONS if o.group in ("read", "select"))
-
-
-KEYS: tuple[str, ...] = _keys()
-
-
-@dataclass(frozen=True)
-class ClipOptions:
-    """Reader and selection options for one clip; ``None``: the file's own value or the default.
-
-    mapping : absolute path of a TOML landmark mapping, or None.
-    The skeleton is not here: it travels as bytes beside the motion.
-    """
-
-    fps: float | None = None
-    unit: str | float | None = None
-    up: str | None = None
-    mapping: str | None = None
-    method: str | None = None
-    count: int | None = None
-    delta: float | None = None
-    gamma: float | None = None
-
-    def to_dict(self) -> dict:
-        """The options that are set (for the manifest and the hash)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
-
-    def read_kwargs(self) -> dict:
-        return {k: getattr(self, k) for k in ("fps", "unit", "up", "mapping")}
-
-    def select_kwargs(self) -> dict:
-        return {k: getattr(self, k) for k in ("method", "count", "delta", "gamma")}
+#: A clip's options are one request's (:class:`kaihara_kf.options.RequestOptions`): only
+#: the read and select ones are set here; the skeleton travels as bytes beside the motion,
+#: ``mapping`` is an absolute path. The old name stays for this release.
+ClipOptions = RequestOptions
 
 
 @dataclass(frozen=True)
 class FolderSettings:
     """What applies to the clips of one folder.
 
-    options : the merged :class:`ClipOptions`.
+    options : the merged :class:`~kaihara_kf.options.RequestOptions` (read and select ones).
     skeleton : absolute path of the ``.asf`` every ``.amc`` here uses, or None (companion rule).
     files : the ``kaihara.toml`` files that contributed, relative to SRC, farthest first.
     """
 
-    options: ClipOptions = field(default_factory=ClipOptions)
+    options: RequestOptions = field(default_factory=RequestOptions)
     skeleton: Path | None = None
     files: tuple[str, ...] = ()
 
@@ -92,27 +65,24 @@ def root_settings(values: dict | None) -> FolderSettings:
 
     ``values``: ``{name: value}`` for names in :data:`KEYS`; ``None`` values are unset.
     """
-    from ..options import check_option
-
     values = {k: v for k, v in (values or {}).items() if v is not None}
     unknown = sorted(set(values) - set(KEYS))
     if unknown:
         raise UsageError(f"archive: unknown option(s) {', '.join(unknown)}; known: {', '.join(KEYS)}")
     opts, skeleton = {}, None
     for key, value in values.items():
-        label = f"--{key}"
         if key in ("skeleton", "mapping"):
             path = Path(value).expanduser()
             if not path.is_file():
-                raise UsageError(f"{label} {value}: no such file")
+                raise UsageError(f"{key} {value}: no such file", option=key)
             path = path.resolve()
             if key == "skeleton":
-                skeleton = _check_skeleton(path, label)
+                skeleton = _check_skeleton(path, key)
             else:
-                opts[key] = _check_mapping(path, label)
+                opts[key] = _check_mapping(path)
         else:
-            opts[key] = check_option(key, value, label=label)
-    return FolderSettings(options=ClipOptions(**opts), skeleton=skeleton)
+            opts[key] = check_option(key, value)
+    return FolderSettings(options=RequestOptions(**opts), skeleton=skeleton)
 
 
 def folder_settings(parent: FolderSettings, folder: Path, src: Path, rel: str) -> FolderSettings:
@@ -140,7 +110,7 @@ def folder_settings(parent: FolderSettings, folder: Path, src: Path, rel: str) -
     if st.st_size > MAX_SETTINGS_BYTES:
         raise UsageError(f"{name}: {st.st_size} bytes; a settings file holds a few keys "
                          f"(at most {MAX_SETTINGS_BYTES // 1024} KiB)")
-    import tomllib
+    import tomllib  # only where a settings file exists: importing the archive stays light (a test checks)
 
     try:
         with open(path, "rb") as fh:
@@ -153,8 +123,6 @@ def folder_settings(parent: FolderSettings, folder: Path, src: Path, rel: str) -
 
 
 def _overlay(parent: FolderSettings, data: dict, name: str, folder: Path, src: Path) -> FolderSettings:
-    from ..options import check_option
-
     opts, skeleton = {}, parent.skeleton
     for key, value in data.items():
         if key not in KEYS:
@@ -173,7 +141,7 @@ def _overlay(parent: FolderSettings, data: dict, name: str, folder: Path, src: P
             if key == "skeleton":
                 skeleton = _check_skeleton(target, label)
             else:
-                opts[key] = _check_mapping(target, label)
+                opts[key] = _check_mapping(target)
         else:
             opts[key] = check_option(key, value, label=label)
     return FolderSettings(options=replace(parent.options, **opts), skeleton=skeleton,
@@ -181,15 +149,19 @@ def _overlay(parent: FolderSettings, data: dict, name: str, folder: Path, src: P
 
 
 def _check_skeleton(path: Path, label: str) -> Path:
-    if path.suffix.lower() != ".asf":
-        raise UsageError(f"{label}: {path.name}: a skeleton for .amc clips is an .asf file")
+    """A skeleton given for a folder's clips has a skeleton suffix of :data:`kaihara_kf.io.FORMATS`."""
+    if path.suffix.lower() not in skeleton_suffixes():
+        kinds = " or ".join(f"a {f.skeleton_suffix} file for {f.suffix} clips"
+                            for f in FORMATS.values() if f.needs_skeleton)
+        # The command line's label is the option's name (the shell adds how to set it);
+        # a settings file's label names the file and key, which says where to fix it.
+        raise UsageError(f"{label}: {path.name}: a skeleton is {kinds}",
+                         option="skeleton" if label == "skeleton" else None)
     return path
 
 
-def _check_mapping(path: Path, label: str) -> str:
+def _check_mapping(path: Path) -> str:
     """Parse the mapping here, so a bad one stops the run before any work (exit 2)."""
-    from ..io.mapping import load_mapping
-
     load_mapping(path)
     return str(path)
 

@@ -1,22 +1,33 @@
 """The work for one clip, as it runs on a Dask worker: bytes in, image and sidecar out.
 
 :func:`render_task` never raises for a bad clip: every failure is a
-:class:`ClipResult` with ``status='failed'``, a one-line ``error`` and an
-``error_kind`` that is the error class's own ``outcome`` attribute
-(:mod:`kaihara_kf.errors`); whether the next run retries it follows the class's
-``http_status`` (5xx: the worker's side, e.g. no OpenGL, so retry; 4xx: the
-input's, so not until the files change).
+:class:`ClipResult` with ``status='failed'``, a one-line ``error`` (an option that
+would fix it said the archive's way: ``--fps or 'fps = ...' in kaihara.toml``) and
+an ``error_kind`` that is the error class's own ``outcome`` attribute
+(:mod:`kaihara_kf.errors`); whether the next run retries it is the class's
+``retryable`` (the worker's side failed, e.g. no OpenGL: retry; the input's: not
+until the files change).
+
+The clip itself is one call, :func:`kaihara_kf.pipeline.summarize_bytes`, the same
+the service's workers make. Pillow (the thumbnail) is imported inside the function
+that uses it: heavy, and needed on workers only.
 """
 
 from __future__ import annotations
 
-import json
-from collections.abc import Callable
+import io
 import os
+import socket
 import time
+import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from .settings import ClipOptions
+from .. import __version__
+from ..errors import KaiharaError
+from ..options import RequestOptions, describe
+from ..pipeline import sidecar_json, summarize_bytes
+from ..render.backend import get_renderer
 
 __all__ = ["ClipJob", "ClipResult", "render_task", "summarise_bytes", "thumbnail", "THUMB_WIDTH"]
 
@@ -44,7 +55,7 @@ class ClipJob:
     hash: str
     backend: str | None
     version: str
-    options: ClipOptions = field(default_factory=ClipOptions)
+    options: RequestOptions = field(default_factory=RequestOptions)
     max_bytes: int | None = None
     max_frames: int | None = None
 
@@ -90,21 +101,13 @@ def _one_line(text) -> str:
 
 
 def summarise_bytes(job: ClipJob, motion: bytes, skeleton: bytes | None, scene):
-    """Read the clip from its bytes, analyse and render it: a :class:`kaihara_kf.pipeline.Summary`."""
-    from ..pipeline import analyze, render_analysis
-    from ..render.backend import get_renderer
+    """Read the clip from its bytes, analyse and render it: a :class:`kaihara_kf.pipeline.Summary`.
 
-    clip = _read_clip(job, motion, skeleton)
-    analysis = analyze(clip, **job.options.select_kwargs())
-    return render_analysis(analysis, scene=scene, renderer=get_renderer(job.backend))
-
-
-def _read_clip(job: ClipJob, motion: bytes, skeleton: bytes | None):
-    from ..io import ReadOptions, read_motion_bytes
-
-    opts = ReadOptions(**job.options.read_kwargs(), max_bytes=job.max_bytes, max_frames=job.max_frames)
-    return read_motion_bytes(motion, job.motion_name, skeleton=skeleton, skeleton_name=job.skeleton_name,
-                             options=opts)
+    The default ``work`` of :func:`render_task` (tests stand in for it).
+    """
+    return summarize_bytes(motion, job.motion_name, skeleton=skeleton, skeleton_name=job.skeleton_name,
+                           options=job.options, scene=scene, renderer=get_renderer(job.backend),
+                           max_bytes=job.max_bytes, max_frames=job.max_frames)
 
 
 def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: object = None,
@@ -115,11 +118,6 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
     a resolved :class:`~kaihara_kf.render.scenes.Scene` (shipped whole: workers need no
     scene file); ``work`` stands in for :func:`summarise_bytes` in tests.
     """
-    import socket
-
-    from .. import __version__
-    from ..errors import KaiharaError
-
     t0, c0 = time.perf_counter(), time.process_time()
     worker = f"{socket.gethostname()}:{os.getpid()}"
 
@@ -142,8 +140,7 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
         return ClipResult(
             hash=job.hash, status="ok", worker=worker,
             png=png, thumb=thumbnail(png, THUMB_WIDTH), extras=extras,
-            # as pipeline.write_summary writes it
-            sidecar=json.dumps(sidecar, indent=2, sort_keys=False, default=_json_default) + "\n",
+            sidecar=sidecar_json(sidecar),  # as pipeline.write_summary writes it
             clip=sidecar.get("clip"), frames=sidecar.get("frames"), fps=sidecar.get("fps"),
             duration_s=sidecar.get("duration_s"),
             keyframes=tuple(int(k) for k in sidecar.get("keyframes", [])),
@@ -151,15 +148,13 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
             seconds=seconds(), cpu_seconds=round(time.process_time() - c0, 4),
         )
     except KaiharaError as exc:
-        return failed(job.hash, str(exc), exc.outcome, retry=exc.http_status >= 500, seconds=seconds(),
+        return failed(job.hash, describe(exc, "archive"), exc.outcome, retry=exc.retryable, seconds=seconds(),
                       worker=worker)
     except MemoryError:
         return failed(job.hash, f"{job.motion_name}: out of memory while rendering", "out_of_memory",
                       retry=True, seconds=seconds(), worker=worker)
     except Exception as exc:  # a bug on one clip must not stop the others
         if os.environ.get("KAIHARA_KF_DEBUG"):
-            import traceback
-
             traceback.print_exc()  # to the worker's stderr
         return failed(job.hash, f"{job.motion_name}: internal error: {type(exc).__name__}: {exc}",
                       "internal_error", retry=True, seconds=seconds(), worker=worker)
@@ -178,22 +173,13 @@ def gallery_extras(summary, job: ClipJob, scene) -> tuple[tuple[str, str, bytes]
     return tuple((suffix, preview.EXTRA_OUTPUTS[suffix], bytes(data)) for suffix, data in files.items())
 
 
-def _json_default(obj):
-    # numpy scalars/arrays that slipped into a sidecar
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
-
-
 def thumbnail(png: bytes, width: int) -> bytes | None:
     """The sheet scaled to ``width`` as JPEG (None when the sheet is already that small).
 
     JPEG because a gallery of thousands of clips loads every thumbnail: a third
     to a fifth of the PNG's size at this scale.
     """
-    import io
-
-    from PIL import Image
+    from PIL import Image  # Pillow: the render extra, heavy, on workers only
 
     with Image.open(io.BytesIO(png)) as im:
         if im.width <= width:
