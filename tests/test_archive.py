@@ -146,6 +146,7 @@ def test_hash_covers_motion_skeleton_options_and_version(monkeypatch):
     import kaihara_kf
 
     monkeypatch.setattr(kaihara_kf, "__version__", "99.0")
+    monkeypatch.setattr(archive.runner, "__version__", "99.0")  # as another release would have it
     assert h != archive.clip_hash(b"motion", b"skel", archive.options_key(load_scene("thumbnail"), None))
 
 
@@ -589,4 +590,5 @@ def test_demo_runs_in_process_without_dask(tmp_path):
     remote = code.replace(f"['demo', '-o', {str(tmp_path / 'demo')!r}]",
                           f"['archive', {str(src)!r}, {str(tmp_path / 'out')!r}, '--scheduler', 'tcp://127.0.0.1:9']")
     blocked = subprocess.run([PY, "-c", remote], env=cli_env(), capture_output=True, text=True, timeout=60)
-    assert blocked.returncode == 2 and "--scheduler needs Dask" in blocked.stderr, blocked.stderr
+    assert blocked.returncode == 2 and "Dask is not installed" in blocked.stderr, blocked.stderr
+    assert blocked.stderr.rstrip().endswith("leave the scheduler out (--scheduler)"), blocked.stderr

@@ -91,7 +91,7 @@ def test_reads_are_bounded_before_parsing(tmp_path, cmu_dir):
     assert man[good[0]]["status"] == "ok"
     big = man["big.bvh"]
     assert big["status"] == "failed" and big["error_kind"] == "unreadable"
-    assert big["error"] == "big.bvh: 1.9 MB, more than the 0.953674 MB read per file; raise the limit with --max-mb"
+    assert big["error"] == "big.bvh: 1.9 MB, more than the 0.953674 MB read per file; raise the limit (--max-mb)"
     assert res.exit_code == 3
 
 
@@ -118,7 +118,7 @@ def test_hanging_clip_times_out_alone_and_the_run_completes(tmp_path, cmu_dir):
     man = _manifest(out)
     hang = man["02/hang_02.amc"]
     assert hang["status"] == "failed" and hang["error_kind"] == "timeout" and hang["timeout_s"] == 12
-    assert hang["error"] == "hang_02.amc: still running after 12 s, stopped; raise the limit with --timeout"
+    assert hang["error"] == "hang_02.amc: still running after 12 s, stopped; raise the limit (--timeout)"
     for s in good:  # the single worker was replaced and went on with the rest
         assert man[s]["status"] == "ok", man[s]
     assert (out / "index.html").is_file() and res.engine.workers_ended == 1

@@ -232,8 +232,10 @@ def test_malformed_input_cli_exit_2_one_line(case, cmu_dir, tmp_path):
 
 def test_missing_skeleton_says_what_is_missing(cmu_dir, tmp_path):
     (tmp_path / "77_01.amc").write_bytes((cmu_dir / "02_01.amc").read_bytes())
-    with pytest.raises(UsageError, match=r"77_01\.asf or 77\.asf not found in .*, and the folder has no \.asf file; pass --skeleton ASF$"):
+    with pytest.raises(UsageError, match=r"77_01\.asf or 77\.asf not found in .*, and the folder has no \.asf file; "
+                                         r"name its \.asf skeleton$") as info:
         load_clip(tmp_path / "77_01.amc")
+    assert info.value.option == "skeleton"  # the CLI adds "(--skeleton)", see test_cli
 
 
 def test_unknown_bone_names_the_skeleton(cmu_dir, tmp_path):

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from conftest import run_cli
 from kaihara_kf.errors import BvhError, MappingError, UsageError
+from kaihara_kf.options import describe
 from kaihara_kf.io import ReadOptions, read_motion
 from kaihara_kf.io.bvh import parse, read
 from kaihara_kf.kinematics import forward_kinematics
@@ -94,7 +95,7 @@ def test_cmu_bvh_files_load(cmu_bvh_dir, name, frames, channels, family, unit):
     assert len(set(sk.names)) == len(sk.names)
     assert all(sk.parents[p] < p for p in range(1, sk.n_points))
     note = clip.warnings[0]
-    assert family in note and unit in note and "y-up" in note and "--unit" in note
+    assert family in note and unit in note and "y-up" in note and "the unit/up options override" in note
     # A standing adult, feet near the floor.
     pos = forward_kinematics(clip).positions
     height = np.median(pos[:, sk.landmarks["head"], 1] - pos[:, sk.landmarks["lfoot"], 1])
@@ -262,24 +263,26 @@ def test_unit_is_guessed_from_height(tmp_path, parsed_16_15, scale, unit, word):
     height = re.search(r"height \d+\.\d+ m", read(ref).warnings[0]).group()
     assert word in clip.warnings[0] and height in clip.warnings[0]
     np.testing.assert_allclose(_positions(path), _positions(ref), atol=1e-6, rtol=0)
-    # --unit overrides the guess (and the note says so).
+    # The unit option overrides the guess (and the note says so).
     forced = read(path, None, ReadOptions(unit="cm"))
     assert forced.skeleton.length_to_metres == 0.01
     assert not any("look like" in w for w in forced.warnings[:1])
     if unit != "in":  # 0.70 m tall is odd but possible; 17.7 m and 1.8 cm are not
-        assert any("check --unit" in w for w in forced.warnings)
+        assert any("check the unit option" in w for w in forced.warnings)
 
 
 def test_bad_unit_and_up_options(cmu_bvh_dir):
-    with pytest.raises(UsageError, match="--unit"):
-        read(cmu_bvh_dir / "16_15.bvh", None, ReadOptions(unit="furlong"))
-    with pytest.raises(UsageError, match="--unit"):
-        read(cmu_bvh_dir / "16_15.bvh", None, ReadOptions(unit=-1.0))
-    with pytest.raises(UsageError, match="--up"):
-        read(cmu_bvh_dir / "16_15.bvh", None, ReadOptions(up="x"))
+    # Neutral messages that start with the option's name, which each shell spells its way.
+    for opts, name in ((ReadOptions(unit="furlong"), "unit"), (ReadOptions(unit=-1.0), "unit"),
+                       (ReadOptions(up="x"), "up")):
+        with pytest.raises(UsageError, match=f"^{name} ") as info:
+            read(cmu_bvh_dir / "16_15.bvh", None, opts)
+        assert info.value.option == name and "--" not in str(info.value)
+        assert describe(info.value, "cli").startswith(f"--{name} ")
     assert read(cmu_bvh_dir / "16_15.bvh", None, ReadOptions(unit="0.01", up="y")).warnings == ()
-    with pytest.raises(UsageError, match="--skeleton"):
+    with pytest.raises(UsageError, match="carries its own skeleton") as info:
         read(cmu_bvh_dir / "16_15.bvh", cmu_bvh_dir / "16.asf")
+    assert info.value.option == "skeleton" and describe(info.value, "cli").endswith("(--skeleton)")
 
 
 # --- malformed files ------------------------------------------------------------
@@ -454,7 +457,7 @@ def _mutations():
     yield ("frame_time_text", t.replace("Frame Time: 0.0333333", "Frame Time: fast").encode(),
            _line_of(t, "Frame Time"), "Frame Time must be a number")
     yield ("frame_time_zero", t.replace("Frame Time: 0.0333333", "Frame Time: 0").encode(),
-           _line_of(t, "Frame Time"), "--fps")
+           _line_of(t, "Frame Time"), "(--fps)")
     yield ("extra_brace", t.replace("MOTION", "}\nMOTION").encode(), _line_of(t, "MOTION"), "unbalanced '}'")
     yield ("stray_keyword", set_line(off, "\t\t\tOFSET 0 -40 0").encode(), off, "unexpected 'OFSET'")
 
@@ -470,8 +473,8 @@ def test_malformed_bvh(tmp_path, name, data, line, text):
         read(path)
     err = info.value
     assert err.line == line, str(err)
-    assert text in str(err)
-    assert "\n" not in str(err)
+    assert text in describe(err, "cli")  # where an option fixes it, the CLI names it
+    assert "\n" not in str(err) and "--" not in str(err)
     assert str(err).startswith("bad.bvh:" if line is None else f"bad.bvh:{line}: ")
 
 
@@ -492,7 +495,8 @@ def test_unresolvable_skeleton_says_so_and_suggests_mapping(tmp_path):
     path.write_text(re.sub(r"OFFSET [-\d. ]+", "OFFSET 0 0 0", tiny_bvh().replace("JOINT Head", "JOINT Kopf")))
     with pytest.raises(MappingError) as info:
         read(path)
-    assert "--mapping" in str(info.value) and str(info.value).startswith("flat.bvh: ")
+    assert info.value.option == "mapping" and str(info.value).startswith("flat.bvh: ")
+    assert "--" not in str(info.value) and describe(info.value, "cli").endswith("(--mapping)")
 
 
 # --- CLI --------------------------------------------------------------------------

@@ -35,8 +35,9 @@ def test_parse_view():
     assert parse_view("90,15") == ("fixed", 90.0, 15.0)
     assert parse_view("-45.5,0") == ("fixed", -45.5, 0.0)
     for bad in ("diagonal", "90", "1,2,3", "a,b", "10,95", "nan,10"):
-        with pytest.raises(UsageError, match="--view"):
+        with pytest.raises(UsageError, match="^view: ") as info:
             parse_view(bad)
+        assert info.value.option == "view"
 
 
 def test_walk_travel_runs_across_the_image_left_to_right(analyses):

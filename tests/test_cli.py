@@ -9,6 +9,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -303,3 +304,16 @@ def test_repeated_warnings_are_summarised(capsys):
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 11 and err[0].startswith("kaihara-kf: warning: bone0:")
     assert err[-1] == "kaihara-kf: warning: ... and 9990 more warnings like these"
+
+
+def test_errors_name_the_flag_that_fixes_them(cmu_bvh_dir, cmu_dir, tmp_path, capsys):
+    """The library's messages are neutral; the CLI says the option that fixes them as its flag."""
+    bvh = tmp_path / "walk.bvh"
+    bvh.write_bytes(re.sub(rb"Frame Time:[ \t]*[0-9.eE+-]+", b"Frame Time: 0", (cmu_bvh_dir / "16_15.bvh").read_bytes()))
+    _, _, err = _main(capsys, "select", bvh)
+    assert _one_error_line(err).endswith("Frame Time: 0; give the frame rate (--fps)")
+    code, _, err = _main(capsys, "select", bvh, "--fps", "0")  # about the value given: the flag leads
+    assert code == 2 and _one_error_line(err) == "kaihara-kf: error: --fps: must be from 1 to 10000, got 0"
+    (tmp_path / "77_01.amc").write_bytes((cmu_dir / "02_01.amc").read_bytes())
+    _, _, err = _main(capsys, "select", tmp_path / "77_01.amc")
+    assert _one_error_line(err).endswith("name its .asf skeleton (--skeleton)")

@@ -80,5 +80,6 @@ def test_missing_landmark_is_a_mapping_error(walk_poses):
     poses = walk_poses
     landmarks = {k: v for k, v in poses.landmarks.items() if k != "lhand"}
     broken = Poses(poses.positions, poses.names, poses.parents, landmarks, poses.fps, source="x.bvh")
-    with pytest.raises(MappingError, match="lhand.*--mapping"):
+    with pytest.raises(MappingError, match="lhand.*mapping file") as info:
         compute_features(broken)
+    assert info.value.option == "mapping"

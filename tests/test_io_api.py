@@ -64,8 +64,9 @@ def test_companion_rule_tries_every_prefix_then_the_only_asf(tmp_path):
     assert companion_skeletons(other / "walk_03.amc")[-1] == other / "actor.asf"
     assert find_skeleton(other / "walk_03.amc") == other / "actor.asf"
     (other / "second.asf").write_text("x")  # two candidates: no guess
-    with pytest.raises(UsageError, match=r"walk_03\.amc: no skeleton given; walk_03\.asf or walk\.asf not found in .*other, and the folder has 2 \.asf files \(actor\.asf, second\.asf\), so none is assumed; pass --skeleton ASF$"):
+    with pytest.raises(UsageError, match=r"walk_03\.amc: no skeleton given; walk_03\.asf or walk\.asf not found in .*other, and the folder has 2 \.asf files \(actor\.asf, second\.asf\), so none is assumed; name its \.asf skeleton$") as info:
         find_skeleton(other / "walk_03.amc")
+    assert info.value.option == "skeleton"
     assert companion_skeletons(tmp_path / "x.bvh") == []
 
 

@@ -114,8 +114,9 @@ def test_bvh_frame_time_outside_fps_range(frame_time):
     data = _tiny_bvh(frame_time)
     line = _line_of(data, b"Frame Time")
     with pytest.raises(BvhError, match=rf"^t\.bvh:{line}: Frame Time .* is not 1 to 10000 frames per second; "
-                                       r"give the frame rate with --fps$"):
+                                       r"give the frame rate$") as info:
         read_motion_bytes(data, "t.bvh")
+    assert info.value.option == "fps"
     assert read_motion_bytes(data, "t.bvh", options=ReadOptions(fps=30)).fps == 30.0
 
 
@@ -214,8 +215,8 @@ def test_thousand_digit_frame_numbers_are_one_line_errors(cmu02):
 
 
 @pytest.mark.parametrize("options, fragment", [
-    (dict(fps=1e-200), "--fps 1e-200: must be from 1 to 10000"),
-    (dict(fps=float("nan")), "--fps nan"),
+    (dict(fps=1e-200), "fps 1e-200: must be from 1 to 10000"),
+    (dict(fps=float("nan")), "fps nan"),
     (dict(max_frames=0), "max_frames 0: must be a whole number of at least 1"),
     (dict(max_bytes=-5), "max_bytes -5"),
 ])

@@ -82,7 +82,8 @@ def test_unknown_names_without_a_shape_say_what_is_missing():
     with pytest.raises(MappingError) as info:
         landmarks_for_bvh(names, parents, source="paw.bvh")  # ...and no rest pose to read the shape from
     msg = str(info.value)
-    assert msg.startswith("paw.bvh: ") and "--mapping" in msg and "closest naming" not in msg
+    assert msg.startswith("paw.bvh: ") and "mapping file" in msg and "closest naming" not in msg
+    assert info.value.option == "mapping"  # kept when the error is re-raised with the file's name
 
 
 def test_a_tree_that_is_no_body_says_what_was_not_found_structurally():
@@ -93,7 +94,7 @@ def test_a_tree_that_is_no_body_says_what_was_not_found_structurally():
     with pytest.raises(MappingError) as info:
         landmarks_for_bvh(names, parents, rest, source="snake.bvh")
     msg = str(info.value)
-    assert msg.startswith("snake.bvh: ") and "pair" in msg and "--mapping" in msg
+    assert msg.startswith("snake.bvh: ") and "pair" in msg and info.value.option == "mapping"
 
 
 def test_asf_landmarks(cmu_dir):

@@ -107,7 +107,7 @@ def test_floor_level_root_is_not_body_and_not_in_the_height(external_dir):
     sk = clip.skeleton
     assert sk.names[sk.landmarks["root"]] == "Hips"
     assert not sk.body[sk.names.index("joint_Root")] and sk.body.sum() == sk.n_points - 1
-    assert not any("check --unit" in w for w in clip.warnings)  # no "4.57 m tall"
+    assert not any("check the unit" in w for w in clip.warnings)  # no "4.57 m tall"
 
 
 def test_named_rig_without_toes_says_so(external_dir):
@@ -324,7 +324,7 @@ def test_any_tree_gives_landmarks_or_a_mapping_error(data):
     try:
         rig = resolve_rig(_anonymous(n), parents, rest)
     except MappingError as exc:
-        assert "--mapping" in str(exc) and "\n" not in str(exc)
+        assert exc.option == "mapping" and "mapping file" in str(exc) and "\n" not in str(exc)
         return
     assert set(rig.landmarks) == set(LANDMARKS) and all(0 <= v < n for v in rig.landmarks.values())
     assert rig.body.shape == (n,) and rig.body[list(rig.landmarks.values())].all()

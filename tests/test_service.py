@@ -217,6 +217,24 @@ def test_malformed_asf_names_client_file(server, walk_upload):
     assert re.match(r"my\.asf:\d+: .*'qq'", body["detail"]), body
 
 
+def test_errors_name_the_field_that_fixes_them(server, cmu_bvh_dir):
+    """A client hears of a field it can send (fps=), never of a flag, nor of an option it lacks (mapping)."""
+    data = re.sub(rb"Frame Time:[ \t]*[0-9.eE+-]+", b"Frame Time: 0", (cmu_bvh_dir / "16_15.bvh").read_bytes())
+    flat = (b"HIERARCHY\nROOT Thing\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition "
+            b"Zrotation Xrotation Yrotation\n End Site\n {\n  OFFSET 0 1 0\n }\n}\n"
+            b"MOTION\nFrames: 2\nFrame Time: 0.0333\n0 0 0 0 0 0\n0 0 0 0 0 0\n")
+    with server.client() as c:
+        no_rate = _assert_error(c.post("/v1/keyframes", files=_files({"motion": ("walk.bvh", data)})), 422)
+        no_body = _assert_error(c.post("/v1/keyframes", files=_files({"motion": ("odd.bvh", flat)})), 422)
+        bad_value = _assert_error(c.post("/v1/keyframes", files=_files({"motion": ("walk.bvh", data)}),
+                                         params={"fps": "0"}), 422, "invalid_option")
+    assert no_rate["detail"].endswith("Frame Time: 0; give the frame rate (fps=)"), no_rate
+    assert "mapping file" in no_body["detail"] and "mapping=" not in no_body["detail"], no_body
+    assert bad_value["detail"] == "fps: must be from 1 to 10000, got 0"
+    for body in (no_rate, no_body, bad_value):
+        assert "--" not in body["detail"], body
+
+
 @pytest.mark.parametrize("params, error", [
     ({"scene": "nope"}, "unknown_scene"),
     ({"scene": "../scenes/default"}, "unknown_scene"),

@@ -162,8 +162,9 @@ def test_render_analysis_sidecar_and_atomic_write(walk_analysis_6, tmp_path):
 def test_summarize_with_a_fake_renderer(walk_path):
     s = summarize(walk_path, count=4, scene="thumbnail", renderer=FakeRenderer())
     assert s.sidecar["params"]["count"] == 4 and s.png.startswith(b"\x89PNG")
-    with pytest.raises(UsageError, match="--view"):
+    with pytest.raises(UsageError, match="^view: ") as info:
         summarize(walk_path, view="sideways", renderer=FakeRenderer())
+    assert info.value.option == "view"
 
 
 # --- issue #13 / #15 / #12: layouts that stay readable, the body mask, the score plot -------------
