@@ -189,6 +189,7 @@ class _Schedule:
 
     #: Seconds between looks at the scheduler's worker list while nothing changes.
     REFRESH_S = 1.0
+
     def __init__(self, client, items, finished, *, load, scene, work, timeout_s: float):
         from distributed import KilledWorker, wait  # Dask: optional (see the module docstring)
         from distributed.client import FutureCancelledError
