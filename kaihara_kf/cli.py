@@ -9,9 +9,10 @@ same way, with one line saying how far a run got.
 Each command is an ``_add_<name>`` (its options) and a ``_cmd_<name>`` (a thin
 call into :mod:`kaihara_kf.pipeline` or a shell module). An error's message is
 neutral; :func:`kaihara_kf.options.describe` says the option that fixes it as a
-flag. The archive and service shells are imported by their commands (a third of
-the start-up time otherwise); the renderer, Dask and the web stack only where they
-are used, inside those modules. So ``--help`` and ``select`` start fast.
+flag. The archive, service and thumbnail shells and the rig resolver behind
+``inspect`` are imported by their commands (together they would make ``--help`` and
+``select`` start a sixth slower); the renderer, Dask and the web stack only where
+they are used, inside those modules.
 """
 
 from __future__ import annotations
@@ -25,14 +26,12 @@ from pathlib import Path
 
 from . import __version__
 from .errors import KaiharaError, UsageError
-from .inspection import format_inspection, inspect_file
 from .io import formats_text, is_motion
 from .io.export import write_features, write_positions
-from .options import OPTIONS, SETTINGS_GROUPS, check_option, describe
+from .options import (OPTIONS, SERVICE_GRACE_S, SERVICE_MAX_FRAMES, SERVICE_MAX_UPLOAD_BYTES, SERVICE_TIMEOUT_S,
+                      SETTINGS_GROUPS, check_option, describe)
 from .pipeline import analyze, keyframes_report, load_clip, run_features, run_kinematics, summarize, write_summary
-from .render.thumbnails import run_thumbnails
 from .resources import assets_dir
-from .service.config import DEFAULT_MAX_FRAMES, DEFAULT_MAX_UPLOAD_BYTES, DEFAULT_TIMEOUT_S, ServiceConfig
 
 PROG = "kaihara-kf"
 
@@ -223,6 +222,8 @@ def _add_thumbnail(sub) -> None:
 
 
 def _cmd_thumbnail(args) -> int:
+    from .render.thumbnails import run_thumbnails  # a shell of its own: see the module docstring
+
     result = run_thumbnails(args.inputs, args.output, markdown=args.markdown, image_url=args.image_url,
                             **option_values(args, ("read", "select"), names=("view", "backend")),
                             json_sidecar=args.json)
@@ -314,24 +315,23 @@ def _add_serve(sub) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
     p.add_argument("--workers", type=_positive_int, metavar="N", help="render worker processes (default: CPU count)")
-    p.add_argument("--max-upload-mb", type=_positive_float, default=DEFAULT_MAX_UPLOAD_BYTES / mb, metavar="MB",
-                   help=f"largest accepted request body (default {DEFAULT_MAX_UPLOAD_BYTES / mb:g})")
-    p.add_argument("--max-frames", type=_positive_int, default=DEFAULT_MAX_FRAMES, metavar="N",
-                   help=f"longest accepted clip in frames (default {DEFAULT_MAX_FRAMES:,})")
-    p.add_argument("--timeout", type=_positive_float, default=DEFAULT_TIMEOUT_S, metavar="S",
-                   help=f"per-request time limit in seconds; past it 503/504 (default {DEFAULT_TIMEOUT_S:g})")
+    p.add_argument("--max-upload-mb", type=_positive_float, default=SERVICE_MAX_UPLOAD_BYTES / mb, metavar="MB",
+                   help=f"largest accepted request body (default {SERVICE_MAX_UPLOAD_BYTES / mb:g})")
+    p.add_argument("--max-frames", type=_positive_int, default=SERVICE_MAX_FRAMES, metavar="N",
+                   help=f"longest accepted clip in frames (default {SERVICE_MAX_FRAMES:,})")
+    p.add_argument("--timeout", type=_positive_float, default=SERVICE_TIMEOUT_S, metavar="S",
+                   help=f"per-request time limit in seconds; past it 503/504 (default {SERVICE_TIMEOUT_S:g})")
     p.add_argument("--log-level", choices=("critical", "error", "warning", "info", "debug"), default="info")
     p.add_argument("--log-format", choices=("text", "json"), default="text",
                    help="access log lines: text, or one JSON object per line (default text)")
-    p.add_argument("--grace", type=_positive_float, default=ServiceConfig.grace_s, metavar="S",
-                   help=f"on SIGTERM/SIGINT, seconds requests in flight may take to finish "
-                        f"(default {ServiceConfig.grace_s:g})")
+    p.add_argument("--grace", type=_positive_float, default=SERVICE_GRACE_S, metavar="S",
+                   help=f"on SIGTERM/SIGINT, seconds requests in flight may take to finish (default {SERVICE_GRACE_S:g})")
     p.add_argument("--root-path", default="", metavar="PREFIX",
                    help="URL prefix a reverse proxy serves this under, e.g. /kaihara (default: none)")
 
 
 def _cmd_serve(args) -> int:
-    from .service import serve  # the service shell: see the module docstring
+    from .service import ServiceConfig, serve  # the service shell: see the module docstring
 
     config = ServiceConfig(workers=args.workers, max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
                            max_frames=args.max_frames, timeout_s=args.timeout, grace_s=args.grace,
@@ -346,6 +346,8 @@ def _add_inspect(sub) -> None:
 
 
 def _cmd_inspect(args) -> int:
+    from .inspection import format_inspection, inspect_file  # the rig resolver: see the module docstring
+
     info = inspect_file(args.motion, **option_values(args, ("read",)))
     print(json.dumps(info.to_dict()) if args.json else format_inspection(info))
     return 0

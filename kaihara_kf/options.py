@@ -34,6 +34,7 @@ __all__ = [
     "FPS_RANGE", "WIDTH_RANGE", "COUNT_RANGE", "METRES_PER_UNIT_RANGE",
     "MAX_ADAPTIVE_COUNT", "MAX_REQUEST_COUNT",
     "ARCHIVE_TIMEOUT_S", "ARCHIVE_MAX_BYTES", "ARCHIVE_MAX_FRAMES", "SETTINGS_FILE", "SETTINGS_GROUPS",
+    "SERVICE_MAX_UPLOAD_BYTES", "SERVICE_MAX_FRAMES", "SERVICE_TIMEOUT_S", "SERVICE_GRACE_S",
     "SHELLS", "Option", "OPTIONS", "option", "names", "check_option", "RequestOptions",
     "spelling", "describe",
 ]
@@ -121,6 +122,12 @@ MAX_REQUEST_COUNT = 64
 ARCHIVE_TIMEOUT_S = 600.0  # a long capture takes seconds, not minutes
 ARCHIVE_MAX_BYTES = 256 * 1024 * 1024
 ARCHIVE_MAX_FRAMES = 1_000_000  # about 2.3 hours at 120 fps; memory grows with it
+#: A service instance's defaults: largest upload, longest clip, per-request time limit, and
+#: how long requests in flight may take to finish on SIGTERM.
+SERVICE_MAX_UPLOAD_BYTES = 50 * 1024 * 1024
+SERVICE_MAX_FRAMES = 100_000
+SERVICE_TIMEOUT_S = 120.0
+SERVICE_GRACE_S = 30.0
 #: The archive's per-folder settings file, and the option groups it may set.
 SETTINGS_FILE = "kaihara.toml"
 SETTINGS_GROUPS: tuple[str, ...] = ("read", "select")

@@ -96,6 +96,7 @@ def test_help_reads_defaults_from_the_constants():
     assert serve["timeout"].default == service_config.DEFAULT_TIMEOUT_S
     assert f"default {service_config.DEFAULT_TIMEOUT_S:g}" in serve["timeout"].help
     assert f"default {service_config.DEFAULT_MAX_FRAMES:,}" in serve["max_frames"].help
+    assert serve["grace"].default == service_config.ServiceConfig.grace_s == service_config.DEFAULT_GRACE_S
 
 
 # --- errors name options; shells say them -----------------------------------------------

@@ -5,13 +5,16 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from ..options import MAX_REQUEST_COUNT
+from ..options import (MAX_REQUEST_COUNT, SERVICE_GRACE_S, SERVICE_MAX_FRAMES, SERVICE_MAX_UPLOAD_BYTES,
+                       SERVICE_TIMEOUT_S)
 
 __all__ = ["DEFAULT_MAX_UPLOAD_BYTES", "DEFAULT_MAX_FRAMES", "DEFAULT_TIMEOUT_S", "MAX_COUNT", "ServiceConfig"]
 
-DEFAULT_MAX_UPLOAD_BYTES = 50 * 1024 * 1024
-DEFAULT_MAX_FRAMES = 100_000
-DEFAULT_TIMEOUT_S = 120.0
+# The defaults live with the other shells' in kaihara_kf.options (the CLI's help reads them there).
+DEFAULT_MAX_UPLOAD_BYTES = SERVICE_MAX_UPLOAD_BYTES
+DEFAULT_MAX_FRAMES = SERVICE_MAX_FRAMES
+DEFAULT_TIMEOUT_S = SERVICE_TIMEOUT_S
+DEFAULT_GRACE_S = SERVICE_GRACE_S
 #: Keyframes one request may ask for (:data:`kaihara_kf.options.MAX_REQUEST_COUNT`; the
 #: adaptive count's own cap is another number, ``selection.MAX_COUNT``).
 MAX_COUNT = MAX_REQUEST_COUNT
@@ -56,7 +59,7 @@ class ServiceConfig:
     keep_alive_s: float = 5.0
     max_connections: int = 1000
     max_concurrency: int = 512
-    grace_s: float = 30.0
+    grace_s: float = DEFAULT_GRACE_S
     log_format: str = "text"
     test_hooks: bool = False
 
