@@ -1,21 +1,31 @@
-"""A small DevTools-protocol client for headless Chromium (tests only).
+"""Small DevTools-protocol clients for headless Chromium (tests and benchmarks only).
 
-Starts ``/usr/bin/chromium --headless`` with a private profile and
+:class:`Chromium` starts ``/usr/bin/chromium --headless`` with a private profile and
 ``--remote-debugging-port=0``, reads the port it chose from ``DevToolsActivePort``,
-and talks to one page over a websocket (``websocket-client``). Every wait is bounded.
+and talks to one page over a websocket (``websocket-client``); the service's tests
+use it against a real server, with the network cut to loopback (``offline=True``).
+
+:class:`Browser` needs no websocket package: ``--remote-debugging-pipe``, the
+protocol on file descriptors 3 and 4; the gallery's tests open its pages from disk
+with it, click, type, hover, press keys and take screenshots as numpy arrays.
+
+Every wait is bounded.
 """
 
 from __future__ import annotations
 
 import base64
+import io
 import itertools
 import json
 import os
+import select
 import shutil
 import subprocess
 import tempfile
 import time
 import urllib.request
+from pathlib import Path
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
@@ -137,3 +147,165 @@ class Chromium:
 
     def __exit__(self, *exc):
         self.close()
+
+
+# --- over a pipe -----------------------------------------------------------------------
+
+def png_rgb(data: bytes):
+    """A PNG's pixels as an ``(H, W, 3) uint8`` array."""
+    import numpy as np
+    from PIL import Image
+
+    with Image.open(io.BytesIO(data)) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def chromium_or_skip() -> str:
+    """The Chromium executable; without one the test is skipped (failed in CI, where it must be)."""
+    import pytest
+
+    for name in ("/usr/lib/chromium/chromium", "chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name) or (name if os.path.isfile(name) else None)
+        if path:
+            return path
+    if os.environ.get("CI") == "true":
+        pytest.fail("headless Chromium is required in CI (apt-get install chromium)")
+    pytest.skip("chromium not installed (Debian: apt-get install chromium)")
+
+
+class Browser:
+    """Chromium with ``--remote-debugging-pipe``: commands on its fd 3, replies on fd 4, NUL-separated.
+
+    One page at ``width`` x ``height`` CSS pixels (device scale 1), so screenshot pixels are CSS pixels.
+    """
+
+    def __init__(self, exe: str, profile: Path, width: int = 1300, height: int = 900):
+        r_child, self._w = os.pipe()
+        self._r, w_child = os.pipe()
+
+        def fds():  # in the child, before exec
+            a, b = os.dup(r_child), os.dup(w_child)
+            os.dup2(a, 3)
+            os.dup2(b, 4)
+
+        self.proc = subprocess.Popen(
+            [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+             "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars",
+             "--mute-audio", f"--user-data-dir={profile}", f"--window-size={width},{height}",
+             "--remote-debugging-pipe", "about:blank"],
+            preexec_fn=fds, close_fds=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL)
+        os.close(r_child)
+        os.close(w_child)
+        self._buf, self._id, self.events = b"", 0, []
+        target = self.call("Target.createTarget", url="about:blank")["targetId"]
+        self.session = self.call("Target.attachToTarget", targetId=target, flatten=True)["sessionId"]
+        self.send("Page.enable")
+        self.send("Runtime.enable")
+        self.send("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1,
+                  mobile=False)
+
+    def call(self, method, session=None, timeout=60, **params):
+        self._id += 1
+        msg = {"id": self._id, "method": method, "params": params}
+        if session:
+            msg["sessionId"] = session
+        os.write(self._w, json.dumps(msg).encode() + b"\0")
+        want, deadline = self._id, time.monotonic() + timeout
+        while True:
+            for m in self._read(deadline):
+                if m.get("id") == want:
+                    if "error" in m:
+                        raise RuntimeError(f"{method}: {m['error']}")
+                    return m.get("result", {})
+                self.events.append(m)
+
+    def send(self, method, **params):
+        return self.call(method, session=self.session, **params)
+
+    def _read(self, deadline):
+        while b"\0" not in self._buf:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([self._r], [], [], left)[0]:
+                raise TimeoutError("no reply from Chromium")
+            chunk = os.read(self._r, 1 << 20)
+            if not chunk:
+                raise RuntimeError("Chromium closed the pipe")
+            self._buf += chunk
+        out = []
+        while b"\0" in self._buf:
+            raw, self._buf = self._buf.split(b"\0", 1)
+            out.append(json.loads(raw))
+        return out
+
+    def wait_event(self, method, timeout=60):
+        deadline = time.monotonic() + timeout
+        while True:
+            for i, m in enumerate(self.events):
+                if m.get("method") == method:
+                    return self.events.pop(i)
+            self.events.extend(self._read(deadline))
+
+    def goto(self, url: str) -> None:
+        if "#" in url and self.js("location.href.split('#')[0]") == url.split("#")[0]:
+            self.goto("about:blank")  # a fragment change alone is no new load
+        self.events.clear()
+        self.send("Page.navigate", url=url)
+        self.wait_event("Page.loadEventFired")
+
+    def js(self, expression: str):
+        res = self.send("Runtime.evaluate", expression=expression, returnByValue=True, awaitPromise=True)
+        if "exceptionDetails" in res:
+            raise RuntimeError(f"JS error: {res['exceptionDetails']}")
+        return res["result"].get("value")
+
+    def until(self, expression: str, timeout: float = 20.0):
+        """Poll a JS expression until it is truthy (the page's own events, not a fixed sleep)."""
+        return self.js(f"""new Promise((ok, fail) => {{ const t0 = Date.now(); (function poll() {{
+            let v; try {{ v = ({expression}); }} catch (e) {{ v = null; }}
+            if (v) ok(v); else if (Date.now() - t0 > {int(timeout * 1000)}) fail(new Error('timeout: ' + {json.dumps(expression)}));
+            else setTimeout(poll, 25); }})(); }})""")
+
+    def images_loaded(self):
+        return self.js("Promise.all(Array.from(document.images).filter(i => i.loading !== 'lazy' || "
+                       "i.getBoundingClientRect().top < innerHeight).map(i => i.complete ? i.decode().catch(() => 0)"
+                       " : new Promise(r => { i.onload = i.onerror = r; }))).then(() => true)")
+
+    def screenshot(self, path: Path):
+        data = base64.b64decode(self.send("Page.captureScreenshot", format="png")["data"])
+        path.write_bytes(data)
+        return png_rgb(data)
+
+    def click(self, selector: str) -> None:
+        box = self.js(f"(() => {{ const r = document.querySelector({json.dumps(selector)}).getBoundingClientRect();"
+                      f" return [r.left + r.width / 2, r.top + r.height / 2]; }})()")
+        for kind in ("mouseMoved", "mousePressed", "mouseReleased"):
+            self.send("Input.dispatchMouseEvent", type=kind, x=box[0], y=box[1], button="left",
+                      clickCount=0 if kind == "mouseMoved" else 1)
+
+    def hover(self, x: float, y: float) -> None:
+        self.send("Input.dispatchMouseEvent", type="mouseMoved", x=x, y=y)
+
+    def key(self, key: str, code: str | None = None, vk: int = 0) -> None:
+        base = {"key": key, "code": code or (f"Key{key.upper()}" if len(key) == 1 else key),
+                "windowsVirtualKeyCode": vk or (ord(key.upper()) if len(key) == 1 else 0)}
+        down = dict(base, text=key) if len(key) == 1 else base
+        self.send("Input.dispatchKeyEvent", type="keyDown", **down)
+        self.send("Input.dispatchKeyEvent", type="keyUp", **base)
+
+    def close(self) -> None:
+        try:
+            self.call("Browser.close", timeout=10)
+        except Exception:  # already gone: nothing to close
+            pass
+        try:
+            self.proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        os.close(self._w)
+        os.close(self._r)
+
+
+#: Virtual key codes for :meth:`Browser.key`.
+KEYS = {"ArrowRight": 39, "ArrowLeft": 37, "Escape": 27}

@@ -6,29 +6,25 @@ thumbnail``) over a few short CMU clips — one in a folder, one named with
 with :func:`kaihara_kf.render.preview.clip_extras` (real OSMesa) and written beside the
 sheets as the archive will, then :func:`kaihara_kf.archive.gallery.write_gallery` runs on
 the manifest. Headless Chromium, driven over the DevTools protocol on a pipe
-(``--remote-debugging-pipe``: no websocket package), opens the pages from disk;
-the tests click, type, hover and press keys, take screenshots and look at their
-pixels.
+(``_chromium.Browser``: no websocket package), opens the pages from disk; the tests
+click, type, hover and press keys, take screenshots and look at their pixels.
+The templates themselves (escaping, packaging, Jinja2): tests/test_pages.py.
 """
 
 from __future__ import annotations
 
-import base64
 import io
 import json
-import os
 import re
-import select
 import shutil
-import subprocess
-import time
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
 import numpy as np
 import pytest
 
-from conftest import run_cli, run_python
+from _chromium import KEYS, Browser, chromium_or_skip, png_rgb
+from conftest import run_cli
 from kaihara_kf.archive import gallery
 from kaihara_kf.render.preview import EXTRA_OUTPUTS, card_selection, clip_extras, preview_frames
 
@@ -84,159 +80,6 @@ def _card_figure_heights(rgb: np.ndarray) -> list[int]:
     return heights
 
 
-def _png(data: bytes) -> np.ndarray:
-    from PIL import Image
-
-    with Image.open(io.BytesIO(data)) as im:
-        return np.asarray(im.convert("RGB"))
-
-
-# --- a minimal DevTools client over a pipe ------------------------------------------------
-
-def _chromium() -> str:
-    for name in ("/usr/lib/chromium/chromium", "chromium", "chromium-browser", "google-chrome"):
-        path = shutil.which(name) or (name if os.path.isfile(name) else None)
-        if path:
-            return path
-    if os.environ.get("CI") == "true":
-        pytest.fail("headless Chromium is required in CI (apt-get install chromium)")
-    pytest.skip("chromium not installed (Debian: apt-get install chromium)")
-
-
-class Browser:
-    """Chromium with ``--remote-debugging-pipe``: commands on its fd 3, replies on fd 4, NUL-separated."""
-
-    def __init__(self, exe: str, profile: Path, width: int = 1300, height: int = 900):
-        r_child, self._w = os.pipe()
-        self._r, w_child = os.pipe()
-
-        def fds():  # in the child, before exec
-            a, b = os.dup(r_child), os.dup(w_child)
-            os.dup2(a, 3)
-            os.dup2(b, 4)
-
-        self.proc = subprocess.Popen(
-            [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-             "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars",
-             "--mute-audio", f"--user-data-dir={profile}", f"--window-size={width},{height}",
-             "--remote-debugging-pipe", "about:blank"],
-            preexec_fn=fds, close_fds=False, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL)
-        os.close(r_child)
-        os.close(w_child)
-        self._buf, self._id, self.events = b"", 0, []
-        target = self.call("Target.createTarget", url="about:blank")["targetId"]
-        self.session = self.call("Target.attachToTarget", targetId=target, flatten=True)["sessionId"]
-        self.send("Page.enable")
-        self.send("Runtime.enable")
-        self.send("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1,
-                  mobile=False)
-
-    def call(self, method, session=None, timeout=60, **params):
-        self._id += 1
-        msg = {"id": self._id, "method": method, "params": params}
-        if session:
-            msg["sessionId"] = session
-        os.write(self._w, json.dumps(msg).encode() + b"\0")
-        want, deadline = self._id, time.monotonic() + timeout
-        while True:
-            for m in self._read(deadline):
-                if m.get("id") == want:
-                    if "error" in m:
-                        raise RuntimeError(f"{method}: {m['error']}")
-                    return m.get("result", {})
-                self.events.append(m)
-
-    def send(self, method, **params):
-        return self.call(method, session=self.session, **params)
-
-    def _read(self, deadline):
-        while b"\0" not in self._buf:
-            left = deadline - time.monotonic()
-            if left <= 0 or not select.select([self._r], [], [], left)[0]:
-                raise TimeoutError("no reply from Chromium")
-            chunk = os.read(self._r, 1 << 20)
-            if not chunk:
-                raise RuntimeError("Chromium closed the pipe")
-            self._buf += chunk
-        out = []
-        while b"\0" in self._buf:
-            raw, self._buf = self._buf.split(b"\0", 1)
-            out.append(json.loads(raw))
-        return out
-
-    def wait_event(self, method, timeout=60):
-        deadline = time.monotonic() + timeout
-        while True:
-            for i, m in enumerate(self.events):
-                if m.get("method") == method:
-                    return self.events.pop(i)
-            self.events.extend(self._read(deadline))
-
-    def goto(self, url: str) -> None:
-        if "#" in url and self.js("location.href.split('#')[0]") == url.split("#")[0]:
-            self.goto("about:blank")  # a fragment change alone is no new load
-        self.events.clear()
-        self.send("Page.navigate", url=url)
-        self.wait_event("Page.loadEventFired")
-
-    def js(self, expression: str):
-        res = self.send("Runtime.evaluate", expression=expression, returnByValue=True, awaitPromise=True)
-        if "exceptionDetails" in res:
-            raise RuntimeError(f"JS error: {res['exceptionDetails']}")
-        return res["result"].get("value")
-
-    def until(self, expression: str, timeout: float = 20.0):
-        """Poll a JS expression until it is truthy (the page's own events, not a fixed sleep)."""
-        return self.js(f"""new Promise((ok, fail) => {{ const t0 = Date.now(); (function poll() {{
-            let v; try {{ v = ({expression}); }} catch (e) {{ v = null; }}
-            if (v) ok(v); else if (Date.now() - t0 > {int(timeout * 1000)}) fail(new Error('timeout: ' + {json.dumps(expression)}));
-            else setTimeout(poll, 25); }})(); }})""")
-
-    def images_loaded(self):
-        return self.js("Promise.all(Array.from(document.images).filter(i => i.loading !== 'lazy' || "
-                       "i.getBoundingClientRect().top < innerHeight).map(i => i.complete ? i.decode().catch(() => 0)"
-                       " : new Promise(r => { i.onload = i.onerror = r; }))).then(() => true)")
-
-    def screenshot(self, path: Path) -> np.ndarray:
-        data = base64.b64decode(self.send("Page.captureScreenshot", format="png")["data"])
-        path.write_bytes(data)
-        return _png(data)
-
-    def click(self, selector: str) -> None:
-        box = self.js(f"(() => {{ const r = document.querySelector({json.dumps(selector)}).getBoundingClientRect();"
-                      f" return [r.left + r.width / 2, r.top + r.height / 2]; }})()")
-        for kind in ("mouseMoved", "mousePressed", "mouseReleased"):
-            self.send("Input.dispatchMouseEvent", type=kind, x=box[0], y=box[1], button="left",
-                      clickCount=0 if kind == "mouseMoved" else 1)
-
-    def hover(self, x: float, y: float) -> None:
-        self.send("Input.dispatchMouseEvent", type="mouseMoved", x=x, y=y)
-
-    def key(self, key: str, code: str | None = None, vk: int = 0) -> None:
-        base = {"key": key, "code": code or (f"Key{key.upper()}" if len(key) == 1 else key),
-                "windowsVirtualKeyCode": vk or (ord(key.upper()) if len(key) == 1 else 0)}
-        down = dict(base, text=key) if len(key) == 1 else base
-        self.send("Input.dispatchKeyEvent", type="keyDown", **down)
-        self.send("Input.dispatchKeyEvent", type="keyUp", **base)
-
-    def close(self) -> None:
-        try:
-            self.call("Browser.close", timeout=10)
-        except Exception:  # already gone: nothing to close
-            pass
-        try:
-            self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        os.close(self._w)
-        os.close(self._r)
-
-
-KEYS = {"ArrowRight": 39, "ArrowLeft": 37, "Escape": 27}
-
-
 # --- the archive under test ---------------------------------------------------------------
 
 def _tree(src: Path, cmu: Path, bvh: Path) -> None:
@@ -250,6 +93,18 @@ def _tree(src: Path, cmu: Path, bvh: Path) -> None:
     shutil.copyfile(cmu / "09_06.amc", src / "09_06.amc")
     shutil.copyfile(bvh / "16_15.bvh", src / f"{WEIRD}.bvh")
     (src / "broken <&>.bvh").write_text("not a bvh at all\n")
+
+
+def _add_card_frames(path: Path, analysis) -> None:
+    """The sidecar's ``"card": {"frames": [...]}`` (time order), as the archive writes it with the card.
+
+    The render stage owns which keyframes are on the card; the gallery only reads the
+    key. A sidecar that has it already (the archive wrote it) is left as it is.
+    """
+    side = json.loads(path.read_text(encoding="utf-8"))
+    if "card" not in side:
+        side["card"] = {"frames": [int(k) for k in card_selection(analysis.selection).keyframes]}
+        path.write_text(json.dumps(side, indent=2) + "\n", encoding="utf-8")
 
 
 @pytest.fixture(scope="module")
@@ -276,13 +131,14 @@ def site(tmp_path_factory, cmu_dir, cmu_bvh_dir):
         for name, data in files.items():
             (out / f"{stem}.{name}").write_bytes(data)
             rec["outputs"][EXTRA_OUTPUTS[name]] = f"{stem}.{name}"
+        _add_card_frames(out / rec["outputs"]["json"], analysis)
     index = gallery.write_gallery(out, records, title="test archive", scene="thumbnail", version="0.test")
     return {"src": src, "out": out, "records": records, "index": index, "extras": extras, "root": root}
 
 
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory):
-    b = Browser(_chromium(), tmp_path_factory.mktemp("chromium-profile"))
+    b = Browser(chromium_or_skip(), tmp_path_factory.mktemp("chromium-profile"))
     yield b
     b.close()
 
@@ -313,7 +169,7 @@ def test_card_shows_the_six_most_important_keyframes_large(site):
         sel = analysis.selection
         chosen = card_selection(sel)
         assert list(chosen.keyframes) == sorted(int(k) for k in sel.pick_order[:6])
-        rgb = _png(files["card.png"])
+        rgb = png_rgb(files["card.png"])
         assert rgb.shape[0] < 2.6 * 175  # a card, not a sheet
         heights = _card_figure_heights(rgb)
         assert len(heights) == min(6, len(sel.keyframes)), (source, heights)
@@ -383,28 +239,6 @@ def test_unchanged_pages_are_not_rewritten(site, tmp_path):
     before = [p.stat().st_mtime_ns for p in pages]
     gallery.write_gallery(out, site["records"], title="test archive", scene="thumbnail", version="0.test")
     assert [p.stat().st_mtime_ns for p in pages] == before
-
-
-def test_old_records_fall_back_and_odd_values_do_not_break_the_page():
-    recs = [{"source": "a/x.amc", "status": "skipped", "clip": "x", "frames": "12", "duration_s": float("nan"),
-             "keyframes": [1, 2], "outputs": {"sheet": "a/x.png", "json": "a/x.json", "thumb": "a/x.thumb.jpg"}},
-            {"source": "y.bvh", "status": "failed", "error": "y.bvh:1: two\nlines", "outputs": {}},
-            {"source": "z.bvh", "status": "ok", "outputs": {}}]  # ok without files: listed as failed
-    entries = {e["s"]: e for e in gallery.index_entries(recs)}
-    assert entries["a/x.amc"]["i"] == "a/x.thumb.jpg" and entries["a/x.amc"]["v"] is None
-    assert entries["a/x.amc"]["f"] == 12 and entries["a/x.amc"]["du"] is None and entries["a/x.amc"]["d"] == "a"
-    assert entries["y.bvh"]["e"] == "y.bvh:1: two lines" and entries["z.bvh"]["st"] == "failed"
-    text = gallery.render_index(recs)
-    assert "NaN" not in text
-    page = gallery.render_clip_page(recs[0], None, page="a/x.html", sidecar_error="a/x.json: cannot read")
-    assert 'href="../index.html"' in page and 'src="x.png"' in page and "a/x.json: cannot read" in page
-
-
-def test_modules_import_without_pillow():
-    code = ("import sys, kaihara_kf.archive.gallery, kaihara_kf.render.preview, kaihara_kf.render.thumbnails; "
-            "print(sorted(m for m in ('PIL', 'pyrender', 'OpenGL', 'trimesh', 'dask') if m in sys.modules))")
-    run = run_python(code, timeout=60)
-    assert run.returncode == 0 and run.stdout.strip() == "[]", run.stderr
 
 
 def test_pages_are_rebuilt_only_where_they_change(tmp_path):
@@ -557,15 +391,22 @@ def test_clip_page_shows_sheet_table_json_and_keys_move_between_clips(site, brow
         return {sheet: s.naturalWidth, rows: document.querySelectorAll('table.kf tbody tr').length,
                 json: document.querySelector('pre.json').textContent, src: document.querySelector('.src code').textContent,
                 h1: document.querySelector('h1').textContent,
+                shown: s.getBoundingClientRect().width, onCard: document.querySelector('table.kf th:nth-child(4)')
+                    && document.querySelector('table.kf th:nth-child(4)').textContent,
                 cells: Array.from(document.querySelectorAll('table.kf tbody tr')).map(tr =>
-                    Array.from(tr.children).slice(0, 3).map(td => td.textContent))}; })()""")
+                    Array.from(tr.children).map(td => td.textContent))}; })()""")
     side = json.loads((site["out"] / first["outputs"]["json"]).read_text())
     from PIL import Image
 
     with Image.open(site["out"] / first["outputs"]["sheet"]) as im:
         assert info["sheet"] == im.width
+        assert im.width < 1200 and info["shown"] == im.width  # a sheet that fits is shown at its own size
     assert info["rows"] == len(side["keyframes"])
-    assert info["cells"][0] == ["1", str(side["keyframes"][0]), f"{side['times_s'][0]:.3f}"]
+    assert info["cells"][0][:3] == ["1", str(side["keyframes"][0]), f"{side['times_s'][0]:.3f}"]
+    # The card marks are the sidecar's card frames, no other rule.
+    assert info["onCard"] == "on card" and side["card"]["frames"]
+    marked = [int(c[1]) for c in info["cells"] if c[3] == "●"]
+    assert marked == side["card"]["frames"] and len(marked) < len(side["keyframes"])
     assert json.loads(info["json"]) == side
     assert info["src"] == first["source"] and info["h1"] == first["clip"]
     assert _limb_mask(shot).sum() > 2000  # preview and sheet figures on screen
@@ -613,3 +454,40 @@ def test_five_thousand_clips_one_page_in_the_dom(tmp_path, browser):
                "const q = document.getElementById('q'); q.value = ''; q.dispatchEvent(new Event('input'))")
     browser.until("document.getElementById('count').textContent.indexOf('of 100 clips') >= 0")
     browser.screenshot(tmp_path / "big.png")
+
+
+def test_a_wide_sheet_fits_the_page_and_opens_at_full_size(site, browser, tmp_path):
+    from PIL import Image
+
+    first = _ok(site)[0]
+    with Image.open(site["out"] / first["outputs"]["sheet"]) as im:
+        sheet = im.convert("RGB")
+    wide = Image.new("RGB", (sheet.width * 4, sheet.height), "white")  # a strip of many keyframes
+    for i in range(4):
+        wide.paste(sheet, (i * sheet.width, 0))
+    (tmp_path / "wide").mkdir()
+    wide.save(tmp_path / "wide" / "strip.png")
+    side = {"clip": "strip", "keyframes": [1, 2], "fps": 120.0}
+    (tmp_path / "wide" / "strip.json").write_text(json.dumps(side))
+    rec = {"source": "wide/strip.amc", "status": "ok", "clip": "strip", "keyframes": [1, 2],
+           "outputs": {"sheet": "wide/strip.png", "json": "wide/strip.json"}}
+    gallery.write_gallery(tmp_path, [rec], title="wide")
+    browser.goto((tmp_path / "wide" / "strip.html").as_uri())
+    browser.images_loaded()
+    browser.js("document.querySelector('.sheet img').scrollIntoView()")
+    geo = browser.js("""(() => { const i = document.querySelector('.sheet img'), r = i.getBoundingClientRect();
+        return {natural: [i.naturalWidth, i.naturalHeight], box: [r.left, r.top, r.right, r.bottom],
+                inner: innerWidth, scroll: document.documentElement.scrollWidth}; })()""")
+    shot = browser.screenshot(site["root"] / "clip-page-wide.png")
+    assert geo["natural"] == [wide.width, wide.height]
+    x0, y0, x1, y1 = geo["box"]
+    assert x1 <= geo["inner"] and geo["scroll"] <= geo["inner"], geo  # nothing runs off the right edge
+    assert 0.8 * geo["inner"] < x1 - x0 < wide.width / 2, geo  # scaled down to the page's width
+    assert abs((y1 - y0) - (x1 - x0) * wide.height / wide.width) <= 1.5, geo  # not stretched
+    crop = shot[int(y0) + 1:int(y1) - 1, int(x0) + 1:int(x1) - 1]
+    assert crop.shape[0] > 50 and _limb_mask(crop).sum() > 1000  # the figures are on screen, smaller
+    # A click opens the sheet itself, at full size.
+    browser.events.clear()
+    browser.click(".sheet img")
+    browser.wait_event("Page.loadEventFired")
+    assert _file_of(browser.js("location.href")) == tmp_path / "wide" / "strip.png"

@@ -52,6 +52,12 @@ def _figure_pixels(png: bytes, box: dict) -> float:
     return 1 - near / (crop.width * crop.height)
 
 
+_CLICK_SUBMIT = """(() => { const f = document.querySelector('form.upload'), b = f.querySelector('button');
+    b.click();
+    return {sending: f.classList.contains('sending'), disabled: b.disabled,
+            busy: getComputedStyle(f.querySelector('.busy')).display}; })()"""
+
+
 def test_upload_form_returns_sheet_and_table(server, cmu_dir, tmp_path):
     from kaihara_kf.pipeline import analyze, keyframes_report, load_clip
 
@@ -64,8 +70,12 @@ def test_upload_form_returns_sheet_and_table(server, cmu_dir, tmp_path):
         browser.evaluate("document.getElementById('count').value = '6'")
         browser.screenshot(tmp_path / "service-form.png")
         _keep(tmp_path / "service-form.png")
-        # A real click on the submit button: the browser builds the multipart body itself.
-        browser.evaluate("document.querySelector('form.upload button').click()")
+        # The inlined styles apply under the page's Content-Security-Policy.
+        assert browser.evaluate("getComputedStyle(document.querySelector('.drop')).borderStyle") == "dashed"
+        assert browser.evaluate("getComputedStyle(document.querySelector('.busy')).display") == "none"
+        # A real click on the submit button: the browser builds the multipart body itself;
+        # the inlined script shows the busy indicator while it is sent.
+        busy = browser.evaluate(_CLICK_SUBMIT)
         browser.wait_for("document.querySelector('table#keyframes') !== null", timeout=120)
         browser.wait_for("(() => { const i = document.querySelector('img.sheet'); "
                          "return i && i.complete && i.naturalWidth > 0; })()")
@@ -78,6 +88,7 @@ def test_upload_form_returns_sheet_and_table(server, cmu_dir, tmp_path):
         png = browser.screenshot(tmp_path / "service-result.png")
         _keep(tmp_path / "service-result.png")
         outside = [u for u in browser.requested_urls() if not re.match(r"(data:|http://127\.0\.0\.1:\d+/)", u)]
+    assert busy == {"sending": True, "disabled": True, "busy": "inline"}, busy
     assert rows == want
     assert src == "data:image/png;base64,"
     assert '"keyframes"' in text and f'"frames": 343' in text
@@ -85,6 +96,36 @@ def test_upload_form_returns_sheet_and_table(server, cmu_dir, tmp_path):
     # The figures are drawn: a good share of the sheet's pixels are not background.
     assert _figure_pixels(png, box) > 0.02, "the sheet in the page looks blank"
     assert outside == [], outside
+
+
+def test_files_dropped_on_the_form_are_sent(server, cmu_dir, tmp_path):
+    """Drag-and-drop: the .asf goes to the skeleton field, the motion to the motion field, and they upload."""
+    import json
+
+    asf, amc = (cmu_dir / "02.asf").read_text(), (cmu_dir / "02_01.amc").read_text()
+    with Chromium(offline=True) as browser:
+        browser.navigate(server.url + "/")
+        browser.wait_for("document.querySelector('form.upload') !== null")
+        over = browser.evaluate("""(() => { const z = document.querySelector('.drop');
+            z.dispatchEvent(new DragEvent('dragover', {bubbles: true, cancelable: true, dataTransfer: new DataTransfer()}));
+            return z.classList.contains('over'); })()""")
+        placed = browser.evaluate(f"""(() => {{ const z = document.querySelector('.drop'), dt = new DataTransfer();
+            dt.items.add(new File([{json.dumps(asf)}], '02.asf'));
+            dt.items.add(new File([{json.dumps(amc)}], '02_01.amc'));
+            z.dispatchEvent(new DragEvent('drop', {{bubbles: true, cancelable: true, dataTransfer: dt}}));
+            const name = s => Array.from(document.querySelector(s).files).map(f => f.name);
+            return {{motion: name('#motion'), skeleton: name('#skeleton'), over: z.classList.contains('over')}};
+            }})()""")
+        browser.evaluate("document.getElementById('count').value = '4'")
+        browser.screenshot(tmp_path / "service-dropped.png")
+        busy = browser.evaluate(_CLICK_SUBMIT)
+        browser.wait_for("document.querySelector('table#keyframes') !== null", timeout=120)
+        title = browser.evaluate("document.querySelector('h1').textContent")
+        rows = browser.evaluate("document.querySelectorAll('table#keyframes tbody tr').length")
+    assert over is True
+    assert placed == {"motion": ["02_01.amc"], "skeleton": ["02.asf"], "over": False}, placed
+    assert busy["sending"] and busy["busy"] == "inline"
+    assert title == "kaihara-kf: 02_01.amc" and rows == 4
 
 
 def test_upload_form_error_is_one_line_on_the_page(server, cmu_dir, tmp_path):
@@ -140,10 +181,15 @@ def test_form_works_without_javascript(server, cmu_dir):
                     "skeleton": ("02.asf", (cmu_dir / "02.asf").read_bytes())})
     blank = {"layout": "", "count": "", "view": "auto", "scene": "thumbnail", "method": "kaihara"}
     with server.client() as c:
+        form = c.get("/")
         r = c.post("/", files=upload, data=blank)
         empty_skeleton = c.post("/", files={"motion": upload["motion"], "skeleton": ("", b"", "application/octet-stream")},
                                 data=blank)
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/html"), r.text[:300]
     assert "data:image/png;base64," in r.text and '<table id="keyframes">' in r.text
-    assert r.headers["content-security-policy"].startswith("default-src 'none'")
     assert empty_skeleton.status_code == 422 and "needs its skeleton" in empty_skeleton.text
+    for page in (r, empty_skeleton, form):
+        assert page.headers["content-security-policy"].startswith("default-src 'none'"), page.text[:200]
+        assert "'unsafe-eval'" not in page.headers["content-security-policy"]
+    # The page names no script or style file: what it runs is inlined, so the policy needs no source.
+    assert not re.search(r"<script[^>]*\ssrc=|<link[^>]*stylesheet", form.text + r.text)
