@@ -160,7 +160,7 @@ def render_index(records: Iterable[dict], *, title: str = "archive", scene: str 
     folders: dict[str, int] = {}
     for c in entries:
         folders[c["d"]] = folders.get(c["d"], 0) + 1
-    about = [f"scene {scene}"] * bool(scene) + [f"kaihara-kf {version}"] * bool(version)
+    about = [text for text, given in ((f"scene {scene}", scene), (f"kaihara-kf {version}", version)) if given]
     return templates.render("gallery/index.html", title=title, entries=entries, n_ok=n_ok,
                             n_failed=len(entries) - n_ok, about=about, folders=sorted(folders.items()),
                             sort_keys=SORT_KEYS, page_size=int(page_size))
