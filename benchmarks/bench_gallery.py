@@ -10,7 +10,8 @@ Measured in one run, on synthetic manifest records (1 clip in 50 failed):
   layout included, best of 5 clicks); best of ``--loads`` after one load of each not counted;
 * ``write_gallery`` over a fresh archive of ``--clips`` clips (sidecar, sheet and card
   on disk: every page built and written with its fsync), then again over the same,
-  unchanged archive (each page's key is read, nothing is rewritten); best of ``--repeat``.
+  unchanged archive (each page's key is read, nothing is rewritten); wall and CPU
+  seconds, each the best of ``--repeat`` fresh processes.
 
 ``--against REV`` measures the package as it was at git revision REV in the same run
 (its ``kaihara_kf/`` taken with ``git archive`` into a temp folder), the two
@@ -73,38 +74,40 @@ def _lay_out(out: Path, recs: list[dict]) -> None:
         (out / o["json"]).write_text(json.dumps(side, indent=2) + "\n")
 
 
-def build(tree: Path, work: Path, clips: int, repeat: int) -> dict:
-    """In a child process whose ``kaihara_kf`` is the one under ``tree``: the pages and write_gallery's times."""
+def build(tree: Path, work: Path, clips: int, what: str) -> dict:
+    """In a child process whose ``kaihara_kf`` is the one under ``tree``.
+
+    ``what="index"``: the index pages for 50 and 5,000 clips; ``what="write"``: one fresh
+    write_gallery over ``clips`` clips and one over the unchanged result (wall and CPU seconds).
+    """
     sys.path.insert(0, str(tree))
     from kaihara_kf.archive import gallery
 
     assert Path(gallery.__file__).resolve().is_relative_to(tree.resolve()), gallery.__file__
     result = {}
-    for n in (50, 5000):
-        path = work / f"index-{n}.html"
-        path.write_text(gallery.render_index(synthetic(n), title="bench"), encoding="utf-8")
-        result[f"index_{n}"], result[f"index_{n}_bytes"] = str(path), path.stat().st_size
+    if what == "index":
+        for n in (50, 5000):
+            path = work / f"index-{n}.html"
+            path.write_text(gallery.render_index(synthetic(n), title="bench"), encoding="utf-8")
+            result[f"index_{n}"], result[f"index_{n}_bytes"] = str(path), path.stat().st_size
+        return result
     recs = synthetic(clips)
-    first, rerun = [], []
-    for r in range(repeat):
-        out = work / f"archive-{r}"
-        out.mkdir()
-        _lay_out(out, recs)
-        t0 = time.perf_counter()
+    out = work / "archive"
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir()
+    _lay_out(out, recs)
+    for run in ("first", "rerun"):
+        t0, c0 = time.perf_counter(), time.process_time()
         gallery.write_gallery(out, recs, title="bench")
-        first.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        gallery.write_gallery(out, recs, title="bench")
-        rerun.append(time.perf_counter() - t0)
-        shutil.rmtree(out)
-    result.update(first=min(first), rerun=min(rerun))
+        result[run], result[f"{run}_cpu"] = time.perf_counter() - t0, time.process_time() - c0
+    shutil.rmtree(out)
     return result
 
 
-def build_in_child(tree: Path, work: Path, args) -> dict:
+def build_in_child(tree: Path, work: Path, clips: int, what: str) -> dict:
     work.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, __file__, "--build-only", str(tree), "--work", str(work),
-           "--clips", str(args.clips), "--repeat", str(args.repeat)]
+    cmd = [sys.executable, __file__, "--build-only", str(tree), "--work", str(work), "--clips", str(clips),
+           "--what", what]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=work).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -135,9 +138,10 @@ def main() -> int:
     ap.add_argument("--against", metavar="REV", help="also measure the package at this git revision")
     ap.add_argument("--build-only", metavar="TREE", help=argparse.SUPPRESS)
     ap.add_argument("--work", help=argparse.SUPPRESS)
+    ap.add_argument("--what", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.build_only:
-        print(json.dumps(build(Path(args.build_only), Path(args.work), args.clips, args.repeat)))
+        print(json.dumps(build(Path(args.build_only), Path(args.work), args.clips, args.what)))
         return 0
 
     sys.path.insert(0, str(REPO / "tests"))
@@ -158,14 +162,20 @@ def main() -> int:
         print(f"gallery benchmark: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} "
               f"(other work on the machine included); best of {args.loads} page loads, "
               f"of {args.repeat} write_gallery runs", flush=True)
-        built = {name: build_in_child(tree, tmp / f"work-{i}", args) for i, (name, tree) in enumerate(trees.items())}
+        work = {name: tmp / f"work-{i}" for i, name in enumerate(trees)}
+        built = {name: build_in_child(tree, work[name], args.clips, "index") for name, tree in trees.items()}
+        for i in range(args.repeat):  # interleaved, alternating which goes first: the same load on both
+            for name in list(trees) if i % 2 == 0 else list(reversed(trees)):
+                res = build_in_child(trees[name], work[name], args.clips, "write")
+                for key, value in res.items():
+                    built[name][key] = min(value, built[name].get(key, value))
         timings: dict[str, dict[str, list[float]]] = {name: {} for name in trees}
         with Chromium(offline=True) as browser:
             for name in trees:  # warm: the browser's caches and its compiled script
                 for n in (50, 5000):
                     open_index(browser, built[name][f"index_{n}"])
             for i in range(args.loads):
-                for name in trees if i % 2 else reversed(trees):  # interleaved: the same load on both
+                for name in list(trees) if i % 2 == 0 else list(reversed(trees)):
                     for n in (50, 5000):
                         ready, resort = open_index(browser, built[name][f"index_{n}"])
                         timings[name].setdefault(f"ready_{n}", []).append(ready)
@@ -176,7 +186,9 @@ def main() -> int:
                 ("index ready, 5,000 clips", lambda b, t: min(t["ready_5000"]), "s"),
                 ("re-sort, 5,000 clips", lambda b, t: min(t["resort_5000"]) * 1000, "ms"),
                 (f"write_gallery, {args.clips} clips, first", lambda b, t: b["first"], "s"),
-                (f"write_gallery, {args.clips} clips, unchanged", lambda b, t: b["rerun"], "s")]
+                ("  CPU", lambda b, t: b["first_cpu"], "s"),
+                (f"write_gallery, {args.clips} clips, unchanged", lambda b, t: b["rerun"], "s"),
+                ("  CPU", lambda b, t: b["rerun_cpu"], "s")]
         names = list(trees)
         print(f"{'':38}" + "".join(f"{n:>16}" for n in names) + ("   ratio" if len(names) > 1 else ""))
         for label, get, unit in rows:

@@ -198,12 +198,14 @@ def _clip_meta(side: dict, frames, fps, dur, n_keys: int) -> list[str]:
     return meta
 
 
-def _keyframe_rows(side: dict, rec: dict, fps) -> list[dict]:
+def _keyframe_rows(side: dict, rec: dict, fps, on_card: set[int]) -> list[dict]:
+    """One row of the keyframe table per keyframe: number, frame, time (s), card mark."""
     keys = [int(k) for k in (side.get("keyframes") or rec.get("keyframes") or [])]
     times = side.get("times_s")
     if not isinstance(times, list) or len(times) != len(keys):
         times = [k / fps for k in keys] if fps else [None] * len(keys)
-    return [{"frame": k, "time": "" if _num(t) is None else f"{float(t):.3f}"} for k, t in zip(keys, times)]
+    return [{"n": i, "frame": k, "time": "" if _num(t) is None else f"{float(t):.3f}",
+             "mark": "●" if k in on_card else ""} for i, (k, t) in enumerate(zip(keys, times), 1)]
 
 
 _FILES = (("sheet", "contact sheet"), ("json", "sidecar JSON"), ("card", "card image"),
@@ -233,7 +235,8 @@ def render_clip_page(rec: dict, sidecar: dict | None, *, page: str, prev: dict |
 
     side = sidecar if isinstance(sidecar, dict) else {}
     fps = _num(side.get("fps", rec.get("fps")))
-    rows = _keyframe_rows(side, rec, fps)
+    on_card = card_frames(side) if outputs.get("card") else set()
+    rows = _keyframe_rows(side, rec, fps, on_card)
     meta = _clip_meta(side, _num(side.get("frames", rec.get("frames")), int),
                       fps, _num(side.get("duration_s", rec.get("duration_s"))), len(rows))
     still = outputs.get("card") or outputs.get("thumb") or outputs["sheet"]
@@ -241,7 +244,7 @@ def render_clip_page(rec: dict, sidecar: dict | None, *, page: str, prev: dict |
         "gallery/clip.html", page_key=f"{_KEY_TAG}{key}" if key else None,
         name=_name(rec), title=title, prev=near(prev), next=near(next), index_href=link(INDEX),
         source=str(rec.get("source", "")), skeleton=str(rec["skeleton"]) if rec.get("skeleton") else None,
-        meta=meta, keyframes=rows, on_card=card_frames(side) if outputs.get("card") else set(),
+        meta=meta, keyframes=rows, on_card=bool(on_card),
         preview=link(outputs["preview"]) if outputs.get("preview") else None,
         card=bool(outputs.get("card")), still=link(still),
         sheet={"href": link(outputs["sheet"]), "size": sheet_size},
