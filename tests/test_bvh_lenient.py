@@ -166,7 +166,7 @@ def test_a_unit_the_user_gives_is_kept_and_the_giant_is_named():
     data = S.humanoid_bvh(after_offset=S.rot_line(), along_bones=True, scale=31.0)
     clip = read_motion_bytes(data, "kinect.bvh", options=ReadOptions(unit="mm"))
     assert clip.skeleton.length_to_metres == 0.001
-    assert _height_warnings(clip) == ["kinect.bvh: skeleton would be 3.50 m tall in millimetres; check --unit"]
+    assert _height_warnings(clip) == ["kinect.bvh: skeleton would be 3.50 m tall in millimetres; check the unit option"]
 
 
 @pytest.mark.parametrize("scale, unit", [(1.0, "cm"), (10.0, "mm"), (0.01, "m"), (0.1, "dm")])
