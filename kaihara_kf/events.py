@@ -1,61 +1,129 @@
-"""Motion events detectable from the data, used to score keyframe selections.
+"""Motion events: the moments where the meaning of the pose changes, and its extremes.
 
-These are the moments the paper calls meaningful: a foot or hand touching down
-on or lifting off the floor, the apex of a flight phase (nothing touching),
-the deepest point of a crouch, and a foot passing the other leg or a hand
-passing the body plane. Detection is vectorised and uses hysteresis so sensor
-noise near a threshold does not produce a burst of events.
+The paper's two principles (SPEC sections 3 and 4): a keyframe where a logical
+feature changes its truth value, and one at each extreme of the motion. Detected here
+from the positions and features, every kind by one stated rule:
+
+=============  ================================================================
+kind           rule
+=============  ================================================================
+touchdown      a foot (lowest of foot and toes) or hand comes within
+liftoff        ``foot_on_m`` / ``hand_on_m`` of the floor, or leaves it by
+               ``foot_off_m`` / ``hand_off_m`` (hysteresis)
+apex           the highest point of the hips in a flight phase (nothing touches
+               the floor; phases at the clip's ends are not flights)
+crouch         the lowest point of the hips before a take-off and after a landing
+               (searched back to the previous landing, forward to the next
+               take-off, at most ``crouch_window_s``), and of every phase with the
+               hips ``crouch_drop_m`` below their median height; at least
+               ``dip_m`` below the hips' height where the dip began
+crouch_start   the moment the hips start to drop into such a crouch: the last
+               frame before its lowest point at which the hips are still within
+               ``onset_fraction`` of the dip's depth from its top (none when the
+               dip starts at a landing: that moment is the touchdown)
+pass           a hand crosses the body plane, toes cross the other leg's plane
+               (front/back features cross ±``pass_m``, hysteresis)
+raise, lower   a hand goes above / below the chest plane (±``pass_m``)
+=============  ================================================================
+
+Every state (touching, in flight, in front, above) is a hysteresis between two
+thresholds and must last ``min_phase_s`` to count: sensor noise near a threshold makes
+no burst of events. The thresholds are physical quantities stated a priori (a foot
+sole's height, a few centimetres of clearance); they were not tuned to the keyframes
+any selection chooses (:class:`Thresholds`). Everything is vectorised over frames
+(runs and windows are reduced with ``ufunc.reduceat``, not looped over).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Mapping
 
 import numpy as np
 
 from .model import FeatureMatrix, Poses
 
-__all__ = ["Event", "detect_events", "score_frames"]
+__all__ = ["Event", "Thresholds", "KINDS", "GROUPS", "BODY_KINDS", "DEFAULT_THRESHOLDS", "detect_events",
+           "detect_feature_events", "event_frames", "body_events", "score_frames"]
 
-CONTACT_ON_M = 0.05  # lowest of foot/toes end point below this: touching
-CONTACT_OFF_M = 0.08  # ... above this: lifted
-HAND_ON_M = 0.10
-HAND_OFF_M = 0.14
-PASS_M = 0.03  # a front/back feature must cross ±this to count as passing
-CROUCH_DROP_M = 0.12  # root this far below its median height: crouching
-MIN_PHASE_S = 0.05
+#: Every kind of event, in the order of the module docstring's table.
+KINDS: tuple[str, ...] = ("touchdown", "liftoff", "apex", "crouch", "crouch_start", "pass", "raise", "lower")
+#: Kinds grouped as the benchmarks report them.
+GROUPS: Mapping[str, tuple[str, ...]] = {
+    "contact": ("touchdown", "liftoff"),
+    "apex": ("apex",),
+    "crouch": ("crouch", "crouch_start"),
+    "pass": ("pass",),
+    "chest": ("raise", "lower"),
+}
+
+#: Events of the whole body's support and height (the paper's take-off, landing, apex and
+#: crouch), as against a limb's relation to the body (passing, raise, lower).
+BODY_KINDS: tuple[str, ...] = GROUPS["contact"] + GROUPS["apex"] + GROUPS["crouch"]
 
 
 @dataclass(frozen=True)
 class Event:
     frame: int
-    kind: str  # 'touchdown', 'liftoff', 'apex', 'crouch', 'pass'
-    what: str  # e.g. 'lfoot', 'rhand', 'body'
+    kind: str  # one of KINDS
+    what: str  # 'lfoot', 'rfoot', 'lhand', 'rhand' or 'body'
 
 
-def _hysteresis(signal: np.ndarray, low: float, high: float, start_below: bool | None = None) -> np.ndarray:
-    """Boolean state 'below' that switches on under ``low`` and off above ``high``."""
+@dataclass(frozen=True)
+class Thresholds:
+    """The detector's constants (metres, seconds); see the module docstring for their use."""
+
+    foot_on_m: float = 0.05
+    foot_off_m: float = 0.08
+    hand_on_m: float = 0.10
+    hand_off_m: float = 0.14
+    pass_m: float = 0.03
+    min_phase_s: float = 0.05
+    crouch_drop_m: float = 0.12
+    dip_m: float = 0.03
+    onset_fraction: float = 0.1
+    crouch_window_s: float = 1.5
+
+
+DEFAULT_THRESHOLDS = Thresholds()
+
+_LIMBS = ("lfoot", "rfoot", "lhand", "rhand")
+# (feature, limb, kind when it goes positive, kind when it goes negative)
+_SIGNED = (("ltoes_front_of_rleg", "lfoot", "pass", "pass"), ("rtoes_front_of_lleg", "rfoot", "pass", "pass"),
+           ("lhand_front_of_body", "lhand", "pass", "pass"), ("rhand_front_of_body", "rhand", "pass", "pass"),
+           ("lhand_above_chest", "lhand", "raise", "lower"), ("rhand_above_chest", "rhand", "raise", "lower"))
+
+
+# --- states ----------------------------------------------------------------------
+
+
+def _hysteresis(signal: np.ndarray, low: float, high: float) -> np.ndarray:
+    """Boolean state 'below': on under ``low``, off above ``high``, else as before.
+
+    Before the first decisive sample the state is the side of the band's middle.
+    """
     n = signal.size
     decided = (signal < low) | (signal > high)
-    state_at = np.where(signal < low, 1, 0)
-    idx = np.where(decided, np.arange(n), -1)
-    last = np.maximum.accumulate(idx)  # index of the last decisive sample
-    first_state = signal[0] < (low + high) / 2 if start_below is None else start_below
-    out = np.where(last >= 0, state_at[np.maximum(last, 0)] == 1, first_state)
-    return out
+    last = np.maximum.accumulate(np.where(decided, np.arange(n), -1))  # last decisive sample
+    first_state = bool(signal[0] < (low + high) / 2) if n else False
+    return np.where(last >= 0, signal[np.maximum(last, 0)] < low, first_state)
 
 
 def _debounce(state: np.ndarray, min_len: int) -> np.ndarray:
-    """Remove runs shorter than ``min_len`` frames (merge them into neighbours)."""
+    """Runs shorter than ``min_len`` frames (not at the clip's ends) take the state before them.
+
+    A short run merges into the last run before it that is kept (long enough, or the
+    first): the result of merging runs left to right one at a time, computed at once.
+    """
     if min_len <= 1 or state.size == 0:
         return state
-    state = state.copy()
     change = np.flatnonzero(np.diff(state.astype(np.int8))) + 1
-    bounds = np.concatenate(([0], change, [state.size]))
-    for a, b in zip(bounds[:-1], bounds[1:]):  # runs, not frames: a handful per clip
-        if b - a < min_len and a > 0 and b < state.size:
-            state[a:b] = state[a - 1]
-    return state
+    starts = np.concatenate(([0], change))
+    stops = np.concatenate((change, [state.size]))
+    keep = (stops - starts >= min_len)
+    keep[0] = keep[-1] = True
+    source = np.maximum.accumulate(np.where(keep, np.arange(starts.size), 0))
+    return np.repeat(state[starts][source], stops - starts)
 
 
 def _transitions(state: np.ndarray):
@@ -64,53 +132,191 @@ def _transitions(state: np.ndarray):
 
 
 def _runs(state: np.ndarray):
-    """``(start, stop)`` of every run of True, including runs touching either end."""
-    starts, ends = _transitions(state)
+    """``(starts, stops)`` of every run of True, as arrays, runs touching the ends included."""
+    starts, stops = _transitions(state)
     if state.size and state[0]:
         starts = np.concatenate(([0], starts))
     if state.size and state[-1]:
-        ends = np.concatenate((ends, [state.size]))
-    return list(zip(starts.tolist(), ends.tolist()))
+        stops = np.concatenate((stops, [state.size]))
+    return starts.astype(np.int64), stops.astype(np.int64)
 
 
-def detect_events(poses: Poses, features: FeatureMatrix) -> list[Event]:
-    """All events of a clip, sorted by frame."""
-    fps = poses.fps
-    min_len = max(1, int(round(MIN_PHASE_S * fps)))
-    ground = features.ground
-    events: list[Event] = []
-    contact_any = np.zeros(poses.n_frames, dtype=bool)
-    limbs = {
-        "lfoot": (("lfoot", "ltoes"), CONTACT_ON_M, CONTACT_OFF_M),
-        "rfoot": (("rfoot", "rtoes"), CONTACT_ON_M, CONTACT_OFF_M),
-        "lhand": (("lhand",), HAND_ON_M, HAND_OFF_M),
-        "rhand": (("rhand",), HAND_ON_M, HAND_OFF_M),
-    }
-    for what, (points, on, off) in limbs.items():
-        height = np.min([poses.point(p)[:, 1] for p in points], axis=0) - ground
-        touching = _debounce(_hysteresis(height, on, off), min_len)
-        contact_any |= touching
+# --- windows ---------------------------------------------------------------------
+
+
+def _window_arg(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, largest: bool) -> np.ndarray:
+    """Frame of the largest (or smallest) ``x`` in each window ``[lo, hi)`` (non-empty, any overlap).
+
+    First such frame on ties. One ``reduceat`` per call: windows are sorted by start and
+    reduced over the concatenation of their frames.
+    """
+    if lo.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    lengths = hi - lo
+    offsets = np.concatenate(([0], np.cumsum(lengths)[:-1]))
+    frames = np.repeat(lo - offsets, lengths) + np.arange(int(lengths.sum()))
+    vals = x[frames] if largest else -x[frames]
+    best = np.maximum.reduceat(vals, offsets)
+    at = np.flatnonzero(vals == np.repeat(best, lengths))
+    return frames[at[np.searchsorted(at, offsets)]]
+
+
+def _last_at_least(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, level: np.ndarray) -> np.ndarray:
+    """Last frame ``t`` in each window ``[lo, hi)`` with ``x[t] >= level`` (lo when none)."""
+    if lo.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    lengths = hi - lo
+    offsets = np.concatenate(([0], np.cumsum(lengths)[:-1]))
+    frames = np.repeat(lo - offsets, lengths) + np.arange(int(lengths.sum()))
+    ok = x[frames] >= np.repeat(level, lengths)
+    found = np.maximum.reduceat(np.where(ok, frames, -1), offsets)
+    return np.where(found >= 0, found, lo)
+
+
+# --- detection -------------------------------------------------------------------
+
+
+def _contact_events(heights: Mapping[str, np.ndarray], th: Thresholds, min_len: int, n: int):
+    touching_any = np.zeros(n, dtype=bool)
+    found = []
+    for what in _LIMBS:
+        if what not in heights:
+            continue
+        on, off = (th.foot_on_m, th.foot_off_m) if what.endswith("foot") else (th.hand_on_m, th.hand_off_m)
+        touching = _debounce(_hysteresis(heights[what], on, off), min_len)
+        touching_any |= touching
         down, up = _transitions(touching)
-        events += [Event(int(f), "touchdown", what) for f in down]
-        events += [Event(int(f), "liftoff", what) for f in up]
+        found += [(down, "touchdown", what), (up, "liftoff", what)]
+    return found, touching_any
 
-    root_y = poses.point("root")[:, 1]
-    flight = _debounce(~contact_any, min_len)
-    for a, b in _runs(flight):
-        if b - a >= min_len and a > 0 and b < flight.size:
-            events.append(Event(int(a + np.argmax(root_y[a:b])), "apex", "body"))
 
-    low = root_y < np.median(root_y) - CROUCH_DROP_M
-    for a, b in _runs(_debounce(low, min_len)):
-        events.append(Event(int(a + np.argmin(root_y[a:b])), "crouch", "body"))
+def _crouch_events(root: np.ndarray, flight: np.ndarray, th: Thresholds, fps: float, min_len: int):
+    """Crouch and crouch-start frames: around each flight and in every low phase of the hips."""
+    n = root.size
+    reach = max(min_len, int(round(th.crouch_window_s * fps)))
+    starts, stops = _runs(flight)
+    inner = (starts > 0) & (stops < n)
+    take_off, landing = starts[inner], stops[inner]  # flight is [take_off, landing)
+    prev_landing = np.concatenate(([0], landing))[:landing.size]
+    next_take_off = np.concatenate((take_off[1:], [n]))
+    # Before each take-off (back to the previous landing), after each landing (to the next take-off).
+    pre_lo = np.maximum(prev_landing, take_off - reach)
+    pre_low = _window_arg(root, pre_lo, take_off + 1, largest=False)
+    post_hi = np.minimum(next_take_off, landing + reach)
+    post_low = _window_arg(root, landing, np.maximum(post_hi, landing + 1), largest=False)
+    # Low phases of the hips with no flight about them (a squat, a bend down).
+    low_lo, low_hi = _runs(_debounce(root < np.median(root) - th.crouch_drop_m, min_len))
+    deep = _window_arg(root, low_lo, low_hi, largest=False)
+    prev_low_end = np.concatenate(([0], low_hi))[:low_hi.size]
+    # A dip after a landing starts at the landing at the earliest (falling from the apex is no crouch).
+    last_landing = np.concatenate(([0], landing))[np.searchsorted(landing, deep, side="right")]
+    # The dip's top: the highest hips between the window's start and the lowest point.
+    lows = np.concatenate((pre_low, deep))
+    lo = np.concatenate((pre_lo, np.maximum.reduce([prev_low_end, deep - reach, last_landing])))
+    top = _window_arg(root, lo, lows + 1, largest=True)
+    depth = root[top] - root[lows]
+    onset = _last_at_least(root, lo, lows + 1, root[top] - th.onset_fraction * depth)
+    # A dip must be dip_m deep to count; its onset must come a phase after the window's start
+    # (else the hips were already falling when the window began, e.g. since a landing).
+    crouch = np.concatenate((lows[depth >= th.dip_m], post_low[root[landing] - root[post_low] >= th.dip_m]))
+    start = onset[(depth >= th.dip_m) & (onset - lo >= min_len) & (lows - onset >= min_len)]
+    return _merge_close(crouch, min_len), _merge_close(start, min_len)
 
-    for name, what in (("ltoes_front_of_rleg", "lfoot"), ("rtoes_front_of_lleg", "rfoot"),
-                       ("lhand_front_of_body", "lhand"), ("rhand_front_of_body", "rhand")):
-        signal = features.column(name)
-        behind = _debounce(_hysteresis(signal, -PASS_M, PASS_M), min_len)
-        down, up = _transitions(behind)
-        events += [Event(int(f), "pass", what) for f in np.concatenate((down, up))]
-    return sorted(events, key=lambda e: (e.frame, e.kind, e.what))
+
+def _merge_close(frames: np.ndarray, min_len: int) -> np.ndarray:
+    """Sorted unique frames, each within ``min_len`` of the one before dropped (the same
+    crouch found from both sides of a stance)."""
+    frames = np.unique(frames)
+    return frames[np.concatenate(([True], np.diff(frames) >= min_len))] if frames.size > 1 else frames
+
+
+def _signed_events(signed: Mapping[str, np.ndarray], th: Thresholds, min_len: int):
+    found = []
+    for name, what, up_kind, down_kind in _SIGNED:
+        if name not in signed:
+            continue
+        behind = _debounce(_hysteresis(signed[name], -th.pass_m, th.pass_m), min_len)
+        to_behind, to_front = _transitions(behind)
+        found += [(to_front, up_kind, what), (to_behind, down_kind, what)]
+    return found
+
+
+def _events(fps: float, n: int, heights, signed, root, th: Thresholds) -> list[Event]:
+    min_len = max(1, int(round(th.min_phase_s * fps)))
+    found, touching_any = _contact_events(heights, th, min_len, n)
+    found += _signed_events(signed, th, min_len)
+    if root is not None and n:
+        flight = _debounce(~touching_any, min_len)
+        starts, stops = _runs(flight)
+        inner = (starts > 0) & (stops < n) & (stops - starts >= min_len)
+        found.append((_window_arg(root, starts[inner], stops[inner], largest=True), "apex", "body"))
+        crouch, start = _crouch_events(root, flight, th, fps, min_len)
+        found += [(crouch, "crouch", "body"), (start, "crouch_start", "body")]
+    events = [Event(int(f), kind, what) for frames, kind, what in found for f in frames]
+    return sorted(events, key=lambda e: (e.frame, KINDS.index(e.kind), e.what))
+
+
+def detect_events(poses: Poses, features: FeatureMatrix, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> list[Event]:
+    """All events of a clip, sorted by frame (see the module docstring for each kind).
+
+    Parameters
+    ----------
+    poses : Poses
+        ``positions`` (F, P, 3) metres, +y up.
+    features : FeatureMatrix
+        ``values`` (F, 17) of the same poses; its ``ground`` is the floor.
+    thresholds : Thresholds
+    """
+    ground = features.ground
+    heights = {}
+    for what, points in (("lfoot", ("lfoot", "ltoes")), ("rfoot", ("rfoot", "rtoes")),
+                         ("lhand", ("lhand",)), ("rhand", ("rhand",))):
+        heights[what] = np.min([poses.point(p)[:, 1] for p in points], axis=0) - ground
+    signed = {name: features.column(name) for name, *_ in _SIGNED if name in features.names}
+    return _events(poses.fps, poses.n_frames, heights, signed, poses.point("root")[:, 1], thresholds)
+
+
+def detect_feature_events(values: np.ndarray, fps: float, names=None,
+                          thresholds: Thresholds = DEFAULT_THRESHOLDS) -> list[Event]:
+    """The events the feature curves alone show: contact, passing, raise and lower.
+
+    For callers that have the (F, 17) features but not the poses: contact is read from the
+    height features (foot, not toes), and without the hips' height there is no apex or
+    crouch. ``names`` default :data:`kaihara_kf.features.FEATURE_NAMES`; columns it does not
+    name are ignored.
+    """
+    if names is None:
+        from .features import FEATURE_NAMES as names
+    values = np.asarray(values, dtype=np.float64)
+    names = tuple(names)
+    if values.ndim != 2 or values.shape[1] != len(names):
+        return []
+    col = {name: values[:, i] for i, name in enumerate(names)}
+    heights = {what: col[f"{what}_height"] for what in _LIMBS if f"{what}_height" in col}
+    signed = {name: col[name] for name, *_ in _SIGNED if name in col}
+    return _events(fps, values.shape[0], heights, signed, None, thresholds)
+
+
+def _table(events):
+    if isinstance(events, np.ndarray) or not len(events) or not isinstance(next(iter(events)), Event):
+        frames = np.asarray(events, dtype=np.int64).reshape(-1)
+        body = np.ones(frames.size, dtype=bool)
+    else:
+        frames = np.array([e.frame for e in events], dtype=np.int64)
+        body = np.array([e.kind in BODY_KINDS for e in events], dtype=bool)
+    order = np.argsort(frames, kind="stable")
+    return frames[order], body[order]
+
+
+def event_frames(events) -> np.ndarray:
+    """(E,) int64 frames of a sequence of :class:`Event` (or of frame numbers), sorted."""
+    return _table(events)[0]
+
+
+def body_events(events) -> np.ndarray:
+    """(E,) bool in :func:`event_frames` order: events of a :data:`BODY_KINDS` kind (plain
+    frame numbers count as such)."""
+    return _table(events)[1]
 
 
 def score_frames(events: list[Event], frames, tolerance: int) -> dict:
