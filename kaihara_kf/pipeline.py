@@ -194,6 +194,7 @@ def analyze(clip: Clip, *, count: int | None = None, delta: float | None = None,
     import numpy as np
 
     from .calibration import calibration_warning, detect_calibration_frames
+    from .events import detect_events
     from .options import check_option
     from .selection import DEFAULT_METHOD, select_keyframes
 
@@ -213,7 +214,7 @@ def analyze(clip: Clip, *, count: int | None = None, delta: float | None = None,
     with np.errstate(all="ignore"):
         selection = select_keyframes(
             features.values, count=count, delta=delta, gamma=gamma, fps=clip.fps, max_count=max_count,
-            method=method, positions=relative, ignore=ignore,
+            method=method, positions=relative, ignore=ignore, events=detect_events(poses, features),
         )
     check_selection(selection, poses.positions.shape[0], clip.source)
     return Analysis(clip=clip, poses=poses, features=features, selection=selection,

@@ -1,17 +1,18 @@
-"""The default selection covers every CMU clip and still hits its events (issue 10's targets).
+"""The default selection shows the events and covers every CMU clip (issues 10 and 19).
 
-On every clip in ``../shared/data/cmu/``, at the adaptive count and at three keyframes
-per second, against evenly spaced frames of the same count:
+On every clip in ``../shared/data/cmu/``, at the events' own count (as many keyframes as
+detected events), at the adaptive count and at three keyframes per second, against evenly
+spaced frames of the same count:
 
-* mean root-relative joint error of linear interpolation between keyframes no worse,
-  and on average clearly better;
+* mean root-relative joint error of linear interpolation between keyframes never worse
+  (the default's guarantee) and, at the events' count, 0.85× or better on average;
 * no gap between consecutive keyframes over 3 even spacings, first and last keyframe
-  within 1.5 spacings of the clip's ends;
-* events (``events.py``) hit at ±0.1 s: 15 points above evenly spaced frames overall, and
-  at least what the paper's method hits today (55 % at the adaptive count, 53.6 % at
-  three per second).
+  within 1.5 spacings of the clip's ends, no two keyframes closer than 0.05 s;
+* events (``events.py``) hit at ±0.1 s: 90 % at the events' count; clearly more than
+  evenly spaced frames at the adaptive count and at three per second.
 
-The interpolation error is computed here, independently of the library's own.
+The interpolation error is computed here, frame by frame, independently of the library's own.
+``cover`` (0.2.0's default, kept by name) is held to its own targets of issue 10.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import pytest
 
 from kaihara_kf import selection
 from kaihara_kf.events import detect_events, score_frames
-from kaihara_kf.pipeline import analyze_file
+from kaihara_kf.pipeline import analyze_file, body_relative_positions
 
 
 def _joint_error(rel, keys):
@@ -51,50 +52,65 @@ def clips(cmu_dir):
     return out
 
 
-def _measure(clips, count_rule):
+def _measure(clips, count_rule, method=None):
     rows = []
     for name, a, events in clips:
         n, fps = a.clip.n_frames, a.clip.fps
-        count = count_rule(n, fps)
-        sel = a.selection if count is None else selection.select_keyframes(
-            a.features.values, count=count, fps=fps, positions=a.poses.positions - a.poses.point("root")[:, None, :])
-        assert sel.method == selection.DEFAULT_METHOD == "cover"
+        rel = body_relative_positions(a.poses)
+        count = count_rule(n, fps, events)
+        sel = a.selection if count is None and method is None else selection.select_keyframes(
+            a.features.values, count=count, fps=fps, positions=rel, events=events, method=method)
+        assert sel.method == (method or selection.DEFAULT_METHOD)
         even = selection.uniform_frames(n, sel.count)
-        rel = a.poses.positions - a.poses.point("root")[:, None, :]
         tol = int(round(0.1 * fps))
         keys = np.sort(sel.keyframes)
         spacing = n / keys.size
         rows.append(dict(
             name=name, ratio=_joint_error(rel, keys) / _joint_error(rel, even),
             gap=float(np.diff(keys).max()) / spacing, first=keys[0] / spacing, last=(n - 1 - keys[-1]) / spacing,
+            closest=float(np.diff(keys).min()) / fps,
             hits=score_frames(events, keys, tol)["hits"], even_hits=score_frames(events, even, tol)["hits"],
             events=len(events)))
     return rows
 
 
-def _check(rows, min_hit):
+def _check(rows, *, min_hit, over_even=0.0, mean_ratio=1.0, min_gap_s=0.05):
     for r in rows:
-        assert r["ratio"] <= 1.0 + 1e-9, r
+        assert r["ratio"] <= 1.0 + 1e-6, r
         assert r["gap"] <= 3.0, r
         assert r["first"] <= 1.5 and r["last"] <= 1.5, r
-    assert np.mean([r["ratio"] for r in rows]) <= 0.9
+        assert r["closest"] >= min_gap_s - 1e-9, r
+    assert np.mean([r["ratio"] for r in rows]) <= mean_ratio
     events = sum(r["events"] for r in rows)
     hit = sum(r["hits"] for r in rows) / events
     even = sum(r["even_hits"] for r in rows) / events
-    assert hit >= min_hit and hit >= even + 0.15, (hit, even)
+    assert hit >= min_hit and hit >= even + over_even, (hit, even)
 
 
-def test_adaptive_count_covers_and_hits_events(clips):
-    _check(_measure(clips, lambda n, fps: None), 0.55)  # the paper's method today: 55 %
+def test_at_the_events_count_every_event_is_shown_and_the_clip_covered(clips):
+    # issue 19's targets: ≥ 90 % of events hit on average, error ≤ 1.0× evenly spaced on every
+    # clip and ≤ 0.85× on average
+    _check(_measure(clips, lambda n, fps, events: len(events)), min_hit=0.9, mean_ratio=0.85)
 
 
-def test_three_per_second_covers_and_hits_events(clips):
-    # the paper's method at three per second: 53.6 %
-    _check(_measure(clips, lambda n, fps: int(min(selection.MAX_COUNT, max(3, round(3 * n / fps))))), 0.536)
+def test_adaptive_count_shows_the_events_and_covers(clips):
+    # the paper's method at its adaptive count hits 55 % of these events, evenly spaced frames 39 %
+    _check(_measure(clips, lambda n, fps, events: None), min_hit=0.7, over_even=0.3)
+
+
+def test_three_per_second_shows_the_events_and_covers(clips):
+    _check(_measure(clips, lambda n, fps, events: int(min(selection.MAX_COUNT, max(3, round(3 * n / fps))))),
+           min_hit=0.6, over_even=0.2)
+
+
+def test_cover_keeps_its_own_targets(clips):
+    """0.2.0's default: never worse than evenly spaced, 0.9× on average, 15 points more events."""
+    rows = _measure(clips, lambda n, fps, events: None, method="cover")
+    _check(rows, min_hit=0.5, over_even=0.15, mean_ratio=0.9)
 
 
 def test_the_issue_clips_get_keyframes_in_every_phase(clips):
-    """05_06 had none after 4.5 s of 7.4 s, 90_30 none in its first 4.3 s."""
+    """05_06 had none after 4.5 s of 7.4 s, 90_30 none in its first 4.3 s (the paper's loop)."""
     by = {name: a for name, a, _ in clips}
     k = by["05_06"].selection.keyframes / by["05_06"].clip.fps
     assert k.max() > 6.5

@@ -7,9 +7,13 @@ import pytest
 
 from kaihara_kf import selection
 from kaihara_kf.errors import UsageError
-from kaihara_kf.events import detect_events, score_frames
+from kaihara_kf.events import detect_events, detect_feature_events, score_frames
 from kaihara_kf.pipeline import analyze_file
 from kaihara_kf.selection import greedy_keyframes, select_keyframes, smooth, uniform_frames
+
+
+def detect_events_of_features(values):
+    return detect_feature_events(values, 120.0)
 
 
 def _smooth_direct(C, delta):
@@ -120,20 +124,23 @@ def test_logical_keyframes_cover_more_events_than_uniform(cmu_dir):
 from dataclasses import replace  # noqa: E402
 
 from kaihara_kf.pipeline import analyze, keyframes_report, load_clip  # noqa: E402
-from kaihara_kf.selection import _Sums, interpolation_error, logical_moments  # noqa: E402
+from kaihara_kf.selection import interpolation, interpolation_error, logical_moments  # noqa: E402
+from kaihara_kf.selection.interpolation import PrefixSums  # noqa: E402
 
 
 def test_methods_are_registered_and_recorded():
-    assert selection.DEFAULT_METHOD == "cover"
-    assert {"cover", "kaihara", "uniform"} <= set(selection.METHODS)
+    assert selection.DEFAULT_METHOD == "logical"
+    assert {"logical", "cover", "kaihara", "uniform"} <= set(selection.METHODS)
+    assert tuple(selection.SELECTORS) == selection.METHODS and all(map(callable, selection.SELECTORS.values()))
     C = np.cumsum(np.random.default_rng(1).normal(size=(200, 17)), axis=0) * 0.01
     for m in selection.METHODS:
         sel = select_keyframes(C, method=m, count=6)
         assert sel.method == m and sel.count == 6
         assert np.all(np.isfinite(sel.score)) and sel.score.shape == (200,)
-    assert select_keyframes(C).method == "cover"
-    with pytest.raises(UsageError):
+    assert select_keyframes(C).method == "logical"
+    with pytest.raises(UsageError) as err:
         select_keyframes(C, method="nope")
+    assert err.value.option == "method" and "--" not in str(err.value)
 
 
 def test_kaihara_by_name_is_the_spec_loop(cmu_dir):
@@ -147,12 +154,12 @@ def test_kaihara_by_name_is_the_spec_loop(cmu_dir):
 @pytest.mark.parametrize("chunk", [32_768, 7])
 def test_span_errors_match_the_direct_sum(chunk, monkeypatch):
     # chunk 7: the prefix sums are built over many chunks (as on long clips)
-    monkeypatch.setattr(selection, "_CHUNK", chunk)
+    monkeypatch.setattr(interpolation, "CHUNK", chunk)
     rng = np.random.default_rng(2)
     x = np.cumsum(rng.normal(size=(70, 6)), axis=0)
     w = np.ones(70)
     w[10:14] = 0.0
-    sums = _Sums(x, w)
+    sums = PrefixSums(x, w)
     a = np.array([0, 3, 9, 20, 0, 40])
     b = np.array([5, 30, 15, 69, 69, 41])
     got = sums.span(a, b)
@@ -165,7 +172,7 @@ def test_span_errors_match_the_direct_sum(chunk, monkeypatch):
     assert tail[0] == pytest.approx(float(np.sum(w[26:, None] * (x[26:] - x[25]) ** 2)), rel=1e-9)
 
 
-def test_cover_score_is_the_interpolation_error_it_minimises(cmu_dir):
+def test_default_score_is_the_interpolation_error_it_minimises(cmu_dir):
     from kaihara_kf.pipeline import body_relative_positions
 
     a = analyze_file(cmu_dir / "13_39.amc")
@@ -191,7 +198,7 @@ def test_logical_moments_mark_feature_changes(cmu_dir):
     assert logical_moments(np.zeros((50, 3))).size == 0  # other columns: no moments
 
 
-@pytest.mark.parametrize("method", ["cover", "kaihara", "uniform"])
+@pytest.mark.parametrize("method", ["logical", "cover", "kaihara", "uniform"])
 def test_ignored_frames_are_never_chosen(cmu_dir, method):
     a = analyze_file(cmu_dir / "02_01.amc")
     rel = a.poses.positions - a.poses.point("root")[:, None, :]
@@ -199,9 +206,11 @@ def test_ignored_frames_are_never_chosen(cmu_dir, method):
     ignore = np.zeros(n, dtype=bool)
     ignore[:60] = True  # e.g. a calibration T-pose at the start
     ignore[200:210] = True
+    events = detect_events(a.poses, a.features)  # some fall in the ignored frames
+    assert any(ignore[e.frame] for e in events)
     for count in (None, 8):
         sel = select_keyframes(a.features.values, fps=a.clip.fps, method=method, positions=rel, ignore=ignore,
-                               count=count)
+                               count=count, events=events)
         assert not ignore[sel.keyframes].any() and not ignore[sel.uniform].any()
         assert np.all(sel.score[ignore] == 0.0) and np.all(np.isfinite(sel.score))
         assert sel.keyframes.min() < 60 + n / sel.count * 1.5 or method == "kaihara"
@@ -221,7 +230,7 @@ def test_kaihara_without_ignore_mask_is_unchanged(cmu_dir):
 def test_still_clip_gets_one_keyframe_and_a_warning(cmu_dir):
     clip = load_clip(cmu_dir / "02_01.amc")
     still = replace(clip, values=np.repeat(clip.values[100:101], 240, axis=0))
-    for method in ("cover", "uniform"):
+    for method in ("logical", "cover", "uniform"):
         a = analyze(still, method=method)
         assert a.selection.count == 1
         assert a.selection.warnings and "no motion" in a.selection.warnings[0]
@@ -266,42 +275,47 @@ def test_every_method_names_its_score():
     assert set(selection.SCORE_LABELS) == set(selection.METHODS)
 
 
-def test_cover_beyond_the_programme_count_is_evenly_spaced_with_a_warning():
+@pytest.mark.parametrize("method", ["logical", "cover"])
+def test_beyond_the_programme_count_is_evenly_spaced_with_a_warning(method):
     C = np.cumsum(np.random.default_rng(8).normal(size=(3000, 17)), axis=0) * 0.01
     n = selection.MAX_PROGRAMME_COUNT + 1
-    sel = select_keyframes(C, count=n)
+    sel = select_keyframes(C, count=n, method=method)
     assert sel.count == n and sel.keyframes.tolist() == uniform_frames(3000, n).tolist()
-    assert sel.warnings and "evenly spaced" in sel.warnings[0]
+    assert sel.warnings and "evenly spaced" in sel.warnings[0] and method in sel.warnings[0]
 
 
 def test_cover_optimum_on_a_small_clip_matches_brute_force():
     """With no moments the programme is the exact optimum over its candidates under the
-    gap and end constraints; on a short clip every frame is a candidate."""
+    gap, end and separation constraints; on a short clip every frame is a candidate."""
     from itertools import combinations
 
     rng = np.random.default_rng(9)
     x = np.cumsum(rng.normal(size=(16, 2, 3)), axis=0)
     count = 2 * 2  # 4 keyframes: spacing 4 frames, grid every frame
-    keys = selection.cover_keyframes(x, count)
+    keys = selection.cover_keyframes(x, count, fps=80.0)  # keyframes at least 0.05 s = 4 frames apart
     spacing = 16 / count
 
     def sse(k):
         return float(np.sum(interpolation_error(x, np.array(k)) ** 2))
 
     ok = [k for k in combinations(range(16), count)
-          if np.diff(k).max() <= 3 * spacing and k[0] <= 1.5 * spacing and 15 - k[-1] <= 1.5 * spacing]
+          if np.diff(k).max() <= 3 * spacing and k[0] <= 1.5 * spacing and 15 - k[-1] <= 1.5 * spacing
+          and np.diff(k).min() >= 4]
     best = min(ok, key=sse)
+    assert min(combinations(range(16), count), key=sse) not in ok  # the separation constrains here
+    assert np.diff(keys).min() >= 4
     assert sse(keys) == pytest.approx(sse(best), rel=1e-9)
 
 
 def test_widths_given_to_a_method_that_ignores_them_are_reported():
     C = np.cumsum(np.random.default_rng(10).normal(size=(300, 17)), axis=0) * 0.01
-    assert any("kaihara only" in w for w in select_keyframes(C, delta=9.0).warnings)
+    assert any("kaihara method only" in w for w in select_keyframes(C, delta=9.0).warnings)
     assert not select_keyframes(C).warnings
     assert not select_keyframes(C, delta=9.0, method="kaihara").warnings
 
 
-def test_cover_on_a_long_clip_runs_in_bounded_memory():
+@pytest.mark.parametrize("method", ["logical", "cover"])
+def test_a_long_clip_runs_in_bounded_memory(method):
     """200k frames: the programme's memory beyond the inputs stays linear with a small constant.
 
     Before, the span table and candidate set grew with frames x moments (and (F, D) float64
@@ -319,18 +333,23 @@ def test_cover_on_a_long_clip_runs_in_bounded_memory():
     # front/back and height features that flip often: many logical moments (thousands of peaks)
     from kaihara_kf.features import FEATURE_NAMES
 
-    for k, name in enumerate(selection._SIGNED):
+    signed = ("lhand_front_of_body", "rhand_front_of_body", "lhand_above_chest", "rhand_above_chest",
+              "ltoes_front_of_rleg", "rtoes_front_of_lleg")
+    for k, name in enumerate(signed):
         values[:, FEATURE_NAMES.index(name)] = 0.1 * np.sin(2 * np.pi * 1.3 * t + k)
-    for k, name in enumerate(selection._HEIGHTS):
+    for k, name in enumerate(("lhand_height", "rhand_height", "lfoot_height", "rfoot_height")):
         values[:, FEATURE_NAMES.index(name)] = 0.05 + 0.05 * np.sin(2 * np.pi * 0.9 * t + k)
     assert selection.logical_moments(values).size > 1000
+    events = detect_events_of_features(values)  # outside the traced part, as the pipeline does
+    assert len(events) > 1000
     tracemalloc.start()
     try:
-        sel = select_keyframes(values, fps=120.0, positions=positions)
+        sel = select_keyframes(values, fps=120.0, positions=positions, method=method, events=events)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert sel.method == "cover" and sel.keyframes.size == selection.MAX_COUNT
+    assert sel.method == method and sel.keyframes.size == selection.MAX_COUNT
+    assert np.diff(sel.keyframes).min() >= 0.05 * 120
     assert np.all(np.diff(sel.keyframes) > 0)
     assert sel.score.shape == (n,)
     # positions are 19 MB; the previous code peaked at far more than 4x that (F x D tables,
@@ -338,7 +357,7 @@ def test_cover_on_a_long_clip_runs_in_bounded_memory():
     assert peak < 4 * positions.nbytes, f"peak {peak / 1e6:.0f} MB"
 
 
-def test_cover_ranks_its_keyframes_so_a_card_still_covers_the_clip(cmu_dir):
+def test_the_default_ranks_its_keyframes_so_a_card_still_covers_the_clip(cmu_dir):
     """The card and capped strips show the first six of pick_order: they must span the motion."""
     from kaihara_kf.pipeline import body_relative_positions
 
