@@ -215,16 +215,18 @@ class Selection:
         Sorted 0-based frame indices.
     pick_order : (K,) int64
         The same frames, most important first (``kaihara``: the greedy loop's order;
-        ``cover`` and ``uniform`` choose them together, so they are ranked by the
-        interpolation error each one saves: :func:`kaihara_kf.selection.importance_order`).
+        the other methods choose them together, so they are ranked by the interpolation
+        error each one saves, ``logical``'s keyframes that show an event first:
+        :func:`kaihara_kf.selection.importance_order`).
     uniform : (K,) int64
         Evenly spaced baseline of the same count.
     score : (F,) float64, metres
         What the method optimises, per frame (the sheet's score strip draws it; 0 on
-        ignored frames). ``cover`` and ``uniform``: the error of linear interpolation
-        between the keyframes — root-mean-square over points of the distance between
-        each root-relative point and its interpolated position (``cover`` minimises
-        the sum of its squares, less a reward for keyframes at logical moments).
+        ignored frames). ``logical``, ``cover`` and ``uniform``: the error of linear
+        interpolation between the keyframes — root-mean-square over points of the
+        distance between each root-relative point and its interpolated position
+        (``logical`` and ``cover`` minimise the sum of its squares, less a reward for
+        keyframes at motion events / logical moments).
         ``kaihara``: the initial deviation ``d(p) = ||C(p) - C̄(p)||`` of the features
         from their smoothed curve.
     delta, gamma : float

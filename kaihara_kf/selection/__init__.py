@@ -98,7 +98,7 @@ DEFAULT_METHOD = "logical"
 _INTERPOLATION = "interpolation error between keyframes, RMS over points (m)"
 #: What ``Selection.score`` is, per method: a title for the sheet's score strip.
 SCORE_LABELS: dict[str, str] = {
-    "logical": "interpolation error between event keyframes, RMS over points (m)",
+    "logical": "interpolation error between the logical keyframes, RMS over points (m)",
     "cover": _INTERPOLATION,
     "kaihara": "selection score d(p) = |C(p) − C̄(p)|  (m)",
     "uniform": _INTERPOLATION,

@@ -4,7 +4,8 @@
   ±:data:`EVENT_WINDOW_S` of one frame counted once: the fewest frames that have every
   event within that window, :func:`moment_frames`), plus what the gap and end bounds need
   between and beyond them (:func:`logical_count`); never more than
-  :data:`READING_FACTOR` × events + 1 on a clip with up to :data:`READING_EVENTS` events.
+  :data:`READING_FACTOR` × events + 1 on a clip with up to :data:`READING_EVENTS` events, nor
+  more than fit ``MIN_SEPARATION_S`` apart; at least ``MIN_COUNT`` where that bound allows.
 * ``cover`` and ``uniform`` — the smallest count at which evenly spaced frames interpolate
   the clip to :data:`COVER_TOLERANCE_M` root-mean-square point error (:func:`coverage_count`).
 * ``kaihara`` — its own stopping rule (see :mod:`.kaihara`), within :func:`min_count`.
@@ -19,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .interpolation import PrefixSums, chunks, sse_of
+from .programme import MIN_SEPARATION_S
 from .spacing import uniform_active
 
 __all__ = ["MIN_COUNT", "MIN_PER_SECOND", "MAX_COUNT", "COVER_TOLERANCE_M", "STILL_M", "EVENT_WINDOW_S",
@@ -116,7 +118,8 @@ def logical_count(events: np.ndarray, active: np.ndarray, fps: float, cap: int) 
     lo, hi = int(active[0]), int(active[-1])
     window = max(0, int(round(EVENT_WINDOW_S * fps)))
     n_events = int(np.asarray(events).size)
-    cap = min(cap, active.size)
+    # as many as fit MIN_SEPARATION_S apart (a count asked for may relax that; the adaptive one does not)
+    cap = min(cap, active.size, 1 + (hi - lo) // max(1, int(np.ceil(MIN_SEPARATION_S * fps))))
     points = np.clip(moment_frames(events, window, limit=cap + 1), lo, hi)
     count = cap
     for k in range(max(1, points.size), cap + 1):
