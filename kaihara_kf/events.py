@@ -41,6 +41,7 @@ from typing import Mapping
 
 import numpy as np
 
+from .features import FEATURE_NAMES
 from .model import FeatureMatrix, Poses
 
 __all__ = ["Event", "Thresholds", "KINDS", "GROUPS", "BODY_KINDS", "DEFAULT_THRESHOLDS", "detect_events",
@@ -286,7 +287,7 @@ def detect_feature_events(values: np.ndarray, fps: float, names=None,
     name are ignored.
     """
     if names is None:
-        from .features import FEATURE_NAMES as names
+        names = FEATURE_NAMES
     values = np.asarray(values, dtype=np.float64)
     names = tuple(names)
     if values.ndim != 2 or values.shape[1] != len(names):

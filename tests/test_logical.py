@@ -227,3 +227,12 @@ def test_without_events_the_features_show_them(cmu_dir):
     events = detect_events(a.poses, a.features)
     contact = [e for e in events if e.kind in ("touchdown", "liftoff")]
     assert score_frames(contact, sel.keyframes, round(0.1 * a.clip.fps))["hit_rate"] >= 0.7
+
+
+def test_a_moving_clip_without_events_gets_one_keyframe_and_says_so():
+    """1.3 × 0 events + 1: one keyframe, and a warning that says how to see more."""
+    t = np.arange(600) / 120.0
+    positions = 0.3 * np.stack([np.sin(t), np.cos(t)], axis=1)[:, :, None] * np.ones((1, 1, 3))
+    sel = select_keyframes(np.zeros((600, 17)), positions=positions, events=[])
+    assert sel.count == 1 and "no motion events" in sel.warnings[0] and "--" not in sel.warnings[0]
+    assert select_keyframes(np.zeros((600, 17)), positions=positions, events=[], count=5).count == 5

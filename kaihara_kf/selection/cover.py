@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..features import FEATURE_NAMES
 from ..model import Selection
 from .count import MAX_END_SPACINGS, MAX_GAP_SPACINGS
 from .interpolation import PrefixSums, centred_sums, mean_point_error, sse_of
@@ -72,7 +73,7 @@ def logical_moments(values: np.ndarray, names=None) -> np.ndarray:
     A matrix of other columns has no moments.
     """
     if names is None:
-        from ..features import FEATURE_NAMES as names
+        names = FEATURE_NAMES
     names = tuple(names)
     if values.shape[1] != len(names):
         return np.zeros(0, dtype=np.int64)

@@ -219,6 +219,9 @@ def select(req) -> Selection:
                         "one keyframe",)
         else:
             k = logical_count(events, active, req.fps, req.cap)
+            if events.size == 0:
+                warnings += ("no motion events (contact, flight, crouch, passing, hand above or below the chest): "
+                             f"{k} keyframe{'s' * (k != 1)}; ask for a count to see more",)
     else:
         k = min(req.count, active.size)
     if k > MAX_PROGRAMME_COUNT:
