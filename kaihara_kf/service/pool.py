@@ -87,8 +87,11 @@ class WorkerPool:
         loop = asyncio.get_running_loop()
         if len(self._all) < self.size:
             self._spawn()  # an earlier spawn failed; try again
-        if self._idle.empty() and self.waiting >= self.max_queue:
-            raise PoolBusy(f"{self.waiting} requests already wait for a worker")
+        # Waiters beyond the idle workers are the queue. (Not "no idle worker and
+        # waiting >= max_queue": a burst arriving while workers are idle would all pass
+        # that test before any of them has taken a worker.)
+        if self.waiting - self._idle.qsize() >= self.max_queue:
+            raise PoolBusy(f"{max(0, self.waiting - self._idle.qsize())} requests already wait for a worker")
         self.waiting += 1
         try:
             while True:
