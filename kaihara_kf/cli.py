@@ -362,14 +362,18 @@ def _add_serve(sub) -> None:
                    help="on SIGTERM/SIGINT, seconds requests in flight may take to finish (default 30)")
     p.add_argument("--root-path", default="", metavar="PREFIX",
                    help="URL prefix a reverse proxy serves this under, e.g. /kaihara (default: none)")
+    from .service.flags import add_access_flags  # tokens, per-client limits, TLS
+
+    add_access_flags(p)
 
 
 def _cmd_serve(args) -> int:
     from .service import ServiceConfig, serve
+    from .service.flags import access_settings
 
     config = ServiceConfig(workers=args.workers, max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
                            max_frames=args.max_frames, timeout_s=args.timeout, grace_s=args.grace,
-                           log_format=args.log_format)
+                           log_format=args.log_format, **access_settings(args))
     return serve(args.host, args.port, config, log_level=args.log_level, root_path=args.root_path)
 
 

@@ -29,11 +29,13 @@ serve(sock=sock, log_level=opts.pop("log_level", "warning"), test_hooks=True, **
 
 
 class Server:
-    def __init__(self, proc, port, tmpdir, log_path=None):
+    def __init__(self, proc, port, tmpdir, log_path=None, scheme="http", verify=True):
         self.proc, self.port, self.tmpdir, self.log_path = proc, port, tmpdir, log_path
-        self.url = f"http://127.0.0.1:{port}"
+        self.url = f"{scheme}://127.0.0.1:{port}"
+        self.verify = verify  # an ssl.SSLContext trusting the test's CA, for HTTPS servers
 
     def client(self, **kw) -> httpx.Client:
+        kw.setdefault("verify", self.verify)
         return httpx.Client(base_url=self.url, timeout=kw.pop("timeout", 120), **kw)
 
     def health(self) -> dict:
@@ -46,14 +48,14 @@ class Server:
         return open(self.log_path, encoding="utf-8", errors="replace").read() if self.log_path else ""
 
 
-def wait_ready(url: str, proc, workers: int, timeout: float = 90) -> None:
+def wait_ready(url: str, proc, workers: int, timeout: float = 90, verify=True) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if proc.poll() is not None:
             tail = proc.stderr.read().decode(errors="replace")[-2000:] if proc.stderr else ""
             raise RuntimeError(f"server exited with {proc.returncode}: {tail}")
         try:
-            r = httpx.get(f"{url}/healthz", timeout=2)
+            r = httpx.get(f"{url}/healthz", timeout=2, verify=verify)
             if r.status_code == 200 and r.json()["workers"]["alive"] == workers:
                 return
         except httpx.HTTPError:
@@ -73,8 +75,12 @@ def stop(proc, sig=signal.SIGINT, timeout: float = 30) -> int:
     return proc.returncode
 
 
-def start_server(tmpdir, *, preexec_fn=None, new_session: bool = False, **options) -> Server:
-    """Start ``serve(**options)`` on a fresh loopback port; its stderr goes to ``tmpdir/server.log``."""
+def start_server(tmpdir, *, preexec_fn=None, new_session: bool = False, verify=None, **options) -> Server:
+    """Start ``serve(**options)`` on a fresh loopback port; its stderr goes to ``tmpdir/server.log``.
+
+    With ``certfile`` in the options the server speaks HTTPS; ``verify`` (an SSLContext
+    trusting its CA) is what clients check it with.
+    """
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.bind(("127.0.0.1", 0))
     sock.listen(2048)
@@ -88,9 +94,10 @@ def start_server(tmpdir, *, preexec_fn=None, new_session: bool = False, **option
                                 pass_fds=[sock.fileno()], env=env, stdout=subprocess.DEVNULL, stderr=log,
                                 preexec_fn=preexec_fn, start_new_session=new_session)
     sock.close()
-    server = Server(proc, port, tmp, log_path)
+    scheme = "https" if options.get("certfile") else "http"
+    server = Server(proc, port, tmp, log_path, scheme, verify if verify is not None else True)
     try:
-        wait_ready(server.url, proc, options.get("workers", 1))
+        wait_ready(server.url, proc, options.get("workers", 1), verify=server.verify)
     except Exception:
         stop(proc)
         raise RuntimeError(f"server did not start: {server.log()[-2000:]}") from None

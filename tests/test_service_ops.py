@@ -298,3 +298,20 @@ def test_in_flight_cap_answers_503_json_and_spares_healthz(tmp_path, walk_upload
     assert over.json()["request_id"] == over.headers["x-request-id"]
     assert health.status_code == 200 and scrape.status_code == 200
     assert answer["r"].status_code == 200
+
+
+def test_openapi_has_one_operation_id_each_and_no_warning(tmp_path):
+    """GET and HEAD /healthz used to share one id: FastAPI warned 'Duplicate Operation ID' on stderr."""
+    srv = start_server(tmp_path, workers=1, log_level="info")
+    try:
+        with srv.client() as c:
+            doc = c.get("/openapi.json").json()
+            assert c.head("/healthz").status_code == 200 and c.get("/healthz").status_code == 200
+    finally:
+        stop(srv.proc)
+    ids = [op["operationId"] for ops in doc["paths"].values() for op in ops.values()]
+    assert len(ids) == len(set(ids)), ids
+    assert {"healthz_get", "healthz_head"} <= set(ids)
+    log = srv.log()
+    assert "Application startup complete" in log  # the log is the server's stderr, and it was read
+    assert "Duplicate Operation ID" not in log and "Warning" not in log, log[-2000:]

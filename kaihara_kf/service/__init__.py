@@ -8,11 +8,15 @@
                          -> image/png, or JSON {keyframes, features, camera, ...}
     POST /v1/keyframes   the same upload -> JSON keyframes (no rendering)
     GET  /v1/scenes      preset names the ``scene`` option accepts
-    GET  /healthz        pool state; 503 when no render worker can run (HEAD too)
+    GET  /healthz        pool state; 503 when no render worker can run (HEAD too); always open
     GET  /metrics        Prometheus text format
     GET  /               an upload form for browsers (POST / answers a page)
     GET  /docs, /redoc   API docs, served from assets installed with the package
     GET  /openapi.json   the OpenAPI document
+    GET/POST /login      with tokens on: the browser's login form (sets a session cookie)
+
+With a tokens file every route but ``/healthz`` needs ``Authorization: Bearer <token>``
+(or the login's session cookie); ``/metrics`` is open unless a metrics token is named.
 
 Every error is JSON ``{"error": code, "detail": one line, "request_id": id}``; for a
 malformed file the detail is the reader's ``file:line: ...`` message with the
@@ -28,10 +32,14 @@ worker         the worker process body: :class:`~.worker.Job` -> :class:`~.worke
 pool           spawned worker processes, deadlines, crash replacement
 app, routes    the FastAPI app and its handlers
 pages          the HTML upload page
-middleware     request ids, access log, metrics, the in-flight cap
+middleware     request ids, client address, access log, metrics, the in-flight cap
+access         tokens, the per-client limits (401/403/429), /login and /logout
+auth, login    the tokens file and constant-time matching; the browser's session cookie
+limits         token buckets, jobs per client, trusted proxies (X-Forwarded-For)
 metrics        Prometheus metrics
-protocol       uvicorn h11 protocol with head deadline, connection cap, JSON 400s
-server         :func:`serve`: socket, uvicorn, signals, draining
+connections    head deadline, connection cap and JSON protocol answers, around uvicorn
+flags          the ``serve`` command's access and TLS flags
+server         :func:`serve`: socket, TLS, uvicorn, signals (SIGHUP: tokens), draining
 =============  =================================================================
 
 FastAPI, uvicorn and prometheus-client are imported inside :func:`create_app` /

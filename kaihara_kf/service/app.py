@@ -27,6 +27,8 @@ class ServiceState:
     version: str
     page_choices: dict
     limits_text: str
+    #: the tokens in use (:class:`.auth.TokenStore`), or None when the server has none
+    tokens: Any = None
 
 
 _ERROR_SCHEMA = {
@@ -128,8 +130,11 @@ def _add_routes(app, scenes, cfg) -> None:
             "type": "object", "required": ["scenes", "default"],
             "properties": {"scenes": {"type": "array", "items": {"type": "string"}},
                            "default": {"type": "string"}}}}}}})
-    app.add_api_route("/healthz", routes.healthz, methods=["GET", "HEAD"], summary="Liveness and worker pool state",
-                      responses={200: {"description": "Healthy"}, **_error_responses(503)})
+    # One route per method: FastAPI would give GET and HEAD of one route the same operation id.
+    for method in ("GET", "HEAD"):
+        app.add_api_route("/healthz", routes.healthz, methods=[method], operation_id=f"healthz_{method.lower()}",
+                          summary="Liveness and worker pool state",
+                          responses={200: {"description": "Healthy"}, **_error_responses(503)})
     app.add_api_route("/metrics", routes.metrics, methods=["GET"], summary="Prometheus metrics (text format)",
                       responses={200: {"description": "Prometheus text exposition",
                                        "content": {"text/plain": {"schema": {"type": "string"}}}}})
@@ -151,23 +156,51 @@ def _add_error_handlers(app) -> None:
     app.add_exception_handler(Exception, routes.internal_error)
 
 
+def _document_security(app, metrics_token: bool) -> None:
+    """With tokens on, the OpenAPI document says so (Swagger UI then offers 'Authorize')."""
+    make = app.openapi
+
+    def openapi():
+        if app.openapi_schema is None:
+            doc = make()
+            doc.setdefault("components", {})["securitySchemes"] = {
+                "bearer": {"type": "http", "scheme": "bearer", "description": "a token from the server's tokens file"}}
+            doc["security"] = [{"bearer": []}]
+            unauthorized = {"description": "No token, or one not accepted",
+                            "content": {"application/json": {"schema": _ERROR_SCHEMA}}}
+            for path, ops in doc["paths"].items():
+                for op in ops.values():
+                    if path == "/healthz" or (path == "/metrics" and not metrics_token):
+                        op["security"] = []
+                    else:
+                        op.setdefault("responses", {})["401"] = unauthorized
+            app.openapi_schema = doc
+        return app.openapi_schema
+
+    app.openapi = openapi
+
+
 def create_app(config: ServiceConfig | None = None, **overrides):
     """The ASGI app. ``create_app(workers=2, max_frames=1000)`` overrides single limits.
 
-    Returns the outer :class:`~.middleware.RequestContext` layer; the FastAPI app is its
-    ``.app``, and both share ``.state``.
+    Returns the outer :class:`~.middleware.RequestContext` layer around the access layer
+    (:class:`~.access.AccessControl`) around the FastAPI app (``.fastapi``); all share
+    ``.state``. A bad tokens file or access setting is a UsageError here.
     """
     from fastapi_offline import FastAPIOffline
 
     from .. import __version__
+    from .access import AccessControl, build_access
     from .metrics import Metrics
     from .middleware import RequestContext
     from .pool import WorkerPool
 
     cfg = replace(config or ServiceConfig(), **overrides)
+    store, rate, jobs, trusted = build_access(cfg)  # first: a bad tokens file stops here, before any process starts
     scenes = scene_names()
     pool = WorkerPool(cfg.pool_size(), max_queue=cfg.max_queue)
     metrics = Metrics(pool)
+    metrics.tokens_on = store is not None
     app = FastAPIOffline(
         title="kaihara-kf",
         version=__version__,
@@ -180,14 +213,18 @@ def create_app(config: ServiceConfig | None = None, **overrides):
     )
     limits = (f"Limits: {cfg.max_upload_bytes / 1048576:g} MB per upload, {cfg.max_frames} frames per clip, "
               f"{cfg.timeout_s:g} s per request.")
-    app.state.service = ServiceState(cfg, pool, metrics, scenes, __version__, _page_choices(scenes), limits)
+    app.state.service = ServiceState(cfg, pool, metrics, scenes, __version__, _page_choices(scenes), limits, store)
     _add_routes(app, scenes, cfg)
     _add_error_handlers(app)
+    if store is not None:
+        _document_security(app, cfg.metrics_token is not None)
+    guarded = AccessControl(app, store=store, rate=rate, jobs=jobs, metrics=metrics)
     # Outermost, outside Starlette's own error layer, so even a 500 carries the request id.
     from .pages import DOCS_CSP
 
     docs = {path: {"Content-Security-Policy": DOCS_CSP} for path in ("/docs", "/redoc", "/docs/oauth2-redirect")}
-    outer = RequestContext(app, metrics=metrics, max_concurrency=cfg.max_concurrency, log_format=cfg.log_format,
-                           path_headers=docs)
+    outer = RequestContext(guarded, metrics=metrics, max_concurrency=cfg.max_concurrency, log_format=cfg.log_format,
+                           path_headers=docs, trusted_proxies=trusted)
     outer.state = app.state
+    outer.fastapi = app
     return outer

@@ -42,6 +42,19 @@ class ServiceConfig:
     log_format : access log lines as 'text' or 'json' (one object per line).
     test_hooks : let the ``_hook`` query option crash/stall a worker. Only the test suite
         sets it (``create_app(test_hooks=True)``); the CLI never does.
+
+    Access (who may use the service, and how much; see :mod:`.access`):
+
+    tokens_file : the tokens file (``name: token`` or ``name: sha256:<hex>`` per line);
+        when set every route but ``/healthz`` needs a token. Re-read on SIGHUP.
+    metrics_token : the name of the entry in the tokens file that alone opens
+        ``/metrics`` (and nothing else); None leaves ``/metrics`` open.
+    rate, burst : requests per second per client, and how many at once (default
+        :func:`.limits.default_burst`); None: no rate limit.
+    per_client : jobs (uploads) in flight per client; None: only the global bounds.
+    trusted_proxies : addresses or networks whose ``X-Forwarded-For/-Proto/-Host``
+        are believed (a reverse proxy on this machine by default).
+    certfile, keyfile : PEM certificate chain and private key: serve HTTPS.
     """
 
     workers: int | None = None
@@ -57,6 +70,16 @@ class ServiceConfig:
     grace_s: float = 30.0
     log_format: str = "text"
     test_hooks: bool = False
+
+    # --- access: tokens, per-client limits, TLS ---------------------------------------
+    tokens_file: str | None = None
+    metrics_token: str | None = None
+    rate: float | None = None
+    burst: int | None = None
+    per_client: int | None = None
+    trusted_proxies: tuple[str, ...] = ("127.0.0.1", "::1")
+    certfile: str | None = None
+    keyfile: str | None = None
 
     def pool_size(self) -> int:
         return self.workers or os.cpu_count() or 1

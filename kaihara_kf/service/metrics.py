@@ -12,6 +12,8 @@
     kaihara_kf_worker_restarts_total                workers replaced (crash, timeout)
     kaihara_kf_jobs_total                           jobs a worker finished
     kaihara_kf_connections_closed_total{reason}     closed by the server: cap | head_timeout
+    kaihara_kf_token_requests_total{token, status}  answers by token name ("-": none), with tokens on
+    kaihara_kf_refused_total{reason, token}         unauthorized | cross_site | rate_limited | too_many_jobs
 
 Pool figures are read from the pool at scrape time, so they cannot drift.
 """
@@ -36,13 +38,24 @@ class Metrics:
                                 buckets=_LATENCY_BUCKETS, registry=self.registry)
         self.rejected = Counter("kaihara_kf_rejected_uploads", "Uploads refused, by error code", ("reason",),
                                 registry=self.registry)
-        #: reason -> count, filled by the protocol (set by :func:`.server.serve`)
+        # Labelled by token *name*: bounded by the tokens file, and never a secret.
+        self.by_token = Counter("kaihara_kf_token_requests", "HTTP answers by token name and status",
+                                ("token", "status"), registry=self.registry)
+        self.refusals = Counter("kaihara_kf_refused", "Requests refused by the access layer, by reason and token",
+                                ("reason", "token"), registry=self.registry)
+        self.tokens_on = False  # set by create_app when the server has tokens
+        #: reason -> count, filled by the connection guards (set by :func:`.server.serve`)
         self.connections_closed: dict = {}
         self.registry.register(_PoolCollector(pool, self))
 
-    def observe_request(self, endpoint: str, status: int, seconds: float) -> None:
+    def observe_request(self, endpoint: str, status: int, seconds: float, token: str | None = None) -> None:
         self.requests.labels(endpoint, str(status)).inc()
         self.latency.labels(endpoint).observe(seconds)
+        if self.tokens_on:
+            self.by_token.labels(token or "-", str(status)).inc()
+
+    def refused(self, reason: str, token: str) -> None:
+        self.refusals.labels(reason, token).inc()
 
     def render_time(self, op: str, seconds: float) -> None:
         self.render.labels(op).observe(seconds)

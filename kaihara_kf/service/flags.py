@@ -1,0 +1,76 @@
+"""The ``serve`` command's access and TLS flags: one function adds them, one reads them.
+
+Kept here, not in the CLI module, so the service's settings live beside the service
+(:class:`.config.ServiceConfig` fields of the same meaning). No web imports.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+
+__all__ = ["TOKENS_ENV", "add_access_flags", "access_settings"]
+
+#: Where ``--tokens`` comes from when the flag is not given.
+TOKENS_ENV = "KAIHARA_KF_TOKENS_FILE"
+
+
+def _positive(kind):
+    def convert(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a {'whole ' if kind is int else ''}number, "
+                                             f"got '{text[:40]}'") from None
+        if not (value > 0 and value < math.inf):
+            raise argparse.ArgumentTypeError(f"must be a positive number, got '{text[:40]}'")
+        return value
+
+    convert.__name__ = kind.__name__
+    return convert
+
+
+def _address_list(text: str) -> tuple[str, ...]:
+    import ipaddress
+
+    if text.strip().lower() == "none":
+        return ()
+    entries = tuple(e.strip() for e in text.split(",") if e.strip())
+    for entry in entries:
+        try:
+            ipaddress.ip_network(entry, strict=False)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{entry[:60]}' is not an IP address or network") from None
+    return entries
+
+
+def add_access_flags(parser: argparse.ArgumentParser) -> None:
+    """Add ``--tokens --metrics-token --rate --burst --per-client --trusted-proxies --certfile --keyfile``."""
+    g = parser.add_argument_group("access", "who may use the service, how much, and over TLS "
+                                            "(see the README's HTTP service section)")
+    g.add_argument("--tokens", metavar="FILE", default=os.environ.get(TOKENS_ENV) or None,
+                   help=f"tokens file, one 'name: token' or 'name: sha256:HEX' per line; every route but "
+                        f"/healthz then needs 'Authorization: Bearer <token>'; SIGHUP re-reads it "
+                        f"(default: ${TOKENS_ENV}, else none: no authentication)")
+    g.add_argument("--metrics-token", metavar="NAME",
+                   help="the entry of the tokens file that alone opens /metrics (default: /metrics is open)")
+    g.add_argument("--rate", type=_positive(float), metavar="R",
+                   help="requests per second per client (its token, or its address without tokens); "
+                        "over it 429 with Retry-After (default: no limit)")
+    g.add_argument("--burst", type=_positive(int), metavar="N",
+                   help="requests a client may send at once under --rate (default: 2 s worth, at least 10)")
+    g.add_argument("--per-client", type=_positive(int), metavar="N",
+                   help="uploads in flight per client; over it 429 (default: no limit but the server's own)")
+    g.add_argument("--trusted-proxies", type=_address_list, metavar="LIST", default=("127.0.0.1", "::1"),
+                   help="addresses/networks whose X-Forwarded-For/-Proto/-Host name the client, comma-separated, "
+                        "or 'none' (default: 127.0.0.1,::1, a proxy on this machine)")
+    g.add_argument("--certfile", metavar="PEM", help="serve HTTPS with this certificate chain (default: plain HTTP)")
+    g.add_argument("--keyfile", metavar="PEM", help="the certificate's private key (default: in --certfile)")
+
+
+def access_settings(args) -> dict:
+    """The :class:`.config.ServiceConfig` fields the flags set."""
+    return {"tokens_file": args.tokens, "metrics_token": args.metrics_token, "rate": args.rate,
+            "burst": args.burst, "per_client": args.per_client, "trusted_proxies": tuple(args.trusted_proxies),
+            "certfile": args.certfile, "keyfile": args.keyfile}
