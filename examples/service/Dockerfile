@@ -21,7 +21,11 @@ USER kaihara
 
 EXPOSE 8000
 # Inside a container 0.0.0.0 is the container's own interface; publish the port to the
-# host's loopback (or a private network) and put an authenticating proxy in front.
+# host's loopback (or a private network). To let clients in directly, mount a tokens file
+# (mode 600, owned by uid 10001; docker kill -s HUP re-reads it) and name it:
+#   docker run -p 8000:8000 -v /etc/kaihara-kf:/run/kf:ro -e KAIHARA_KF_TOKENS_FILE=/run/kf/tokens kaihara-kf
+# and for HTTPS append the command with a certificate from the same folder:
+#   ... kaihara-kf kaihara-kf serve --host 0.0.0.0 --log-format json --certfile /run/kf/cert.pem --keyfile /run/kf/key.pem
 # SIGTERM (docker stop) drains: no new connections, requests in flight get --grace s.
 STOPSIGNAL SIGTERM
 HEALTHCHECK --interval=30s --timeout=5s CMD python -c "import urllib.request as u; u.urlopen('http://127.0.0.1:8000/healthz', timeout=4)"
