@@ -413,7 +413,7 @@ def test_clip_page_shows_sheet_table_json_and_keys_move_between_clips(site, brow
     # The card marks are the sidecar's card frames, no other rule.
     assert info["onCard"] == "on card" and side["card"]["frames"]
     marked = [int(c[1]) for c in info["cells"] if c[3] == "●"]
-    assert marked == side["card"]["frames"] and len(marked) < len(side["keyframes"])
+    assert marked == side["card"]["frames"] and len(marked) == min(6, len(side["keyframes"]))
     assert json.loads(info["json"]) == side
     assert info["src"] == first["source"] and info["h1"] == first["clip"]
     assert _limb_mask(shot).sum() > 2000  # preview and sheet figures on screen
@@ -469,8 +469,9 @@ def test_a_wide_sheet_fits_the_page_and_opens_at_full_size(site, browser, tmp_pa
     first = _ok(site)[0]
     with Image.open(site["out"] / first["outputs"]["sheet"]) as im:
         sheet = im.convert("RGB")
-    wide = Image.new("RGB", (sheet.width * 4, sheet.height), "white")  # a strip of many keyframes
-    for i in range(4):
+    copies = max(4, -(-4000 // sheet.width))  # a strip of many keyframes, about 3 page widths
+    wide = Image.new("RGB", (sheet.width * copies, sheet.height), "white")
+    for i in range(copies):
         wide.paste(sheet, (i * sheet.width, 0))
     (tmp_path / "wide").mkdir()
     wide.save(tmp_path / "wide" / "strip.png")

@@ -155,8 +155,11 @@ def test_no_command_line_flag_in_a_library_message():
     ours = _our_flags()
     assert {"--fps", "--mapping", "--timeout", "--max-mb", "--port"} <= ours
     flag = re.compile(r"--[a-z][a-z-]+")
+    # The modules that build the command line itself: cli.py, and the serve command's
+    # access/TLS flags kept beside the service settings they fill.
+    command_line = {PACKAGE / "cli.py", PACKAGE / "service" / "flags.py"}
     found = [f"{p.relative_to(PACKAGE.parent)}:{line}: {text.strip()[:80]}"
-             for p in sorted(PACKAGE.rglob("*.py")) if p.name != "cli.py"
+             for p in sorted(PACKAGE.rglob("*.py")) if p not in command_line
              for line, text in _message_strings(p) if set(flag.findall(text)) & ours]
     assert found == []
 
