@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from .plan import TilePlan
     from .scenes import Scene
 
-__all__ = ["RenderedTiles", "render_tiles", "PASS_PIXELS"]
+__all__ = ["RenderedTiles", "render_tiles", "render_figures", "PASS_PIXELS"]
 
 #: Pixels one render pass may hold (4x multisampled: ~32 bytes a pixel on llvmpipe, so
 #: ~32 MB; 2 M pixels a pass measured no faster).
@@ -74,12 +74,48 @@ def render_tiles(plan: TilePlan, scene: Scene, renderer: Renderer) -> RenderedTi
     a pass of up to :data:`PASS_PIXELS` pixels with one instanced mesh per
     colour and tessellation.
     """
+    return render_figures(plan, plan.figures, plan.figure_tile, scene, renderer, plan.detail)
+
+
+def render_figures(plan: TilePlan, figures, figure_tile, scene: Scene, renderer: Renderer, detail, *,
+                   pad: int = 0, distance: float | None = None) -> RenderedTiles:
+    """Draw ``figures`` (each standing in tile ``figure_tile[i]`` of ``plan``) into an atlas of the plan's layout.
+
+    The atlas has :func:`render_tiles`' shape and origins whatever is drawn (the sheet's
+    figures, or ghosts: :mod:`kaihara_kf.render.ghosts`). ``pad`` > 0 draws every cell
+    ``pad`` pixels larger on each side and crops it, so a figure reaching up to ``2 pad``
+    pixels out of its tile does not show in the neighbour's; ``distance`` (metres, at
+    least the plan's) keeps figures deeper than the plan's in front of the far plane.
+    """
     cam = plan.camera
     T = len(plan.frames)
     w, h = cam.width, cam.height
     cols, per_pass, passes = _atlas_shape(T, w, h)
     slot = np.arange(T)
     origins = np.stack([(slot % cols) * w, (slot // cols) * h], axis=1).astype(np.int64)
+    if T == 1 or pad <= 0:
+        pad = 0
+    if pad or (distance is not None and distance > cam.distance):
+        cam = Camera(view=cam.view, targets=cam.targets, half_width=cam.half_width * (w + 2 * pad) / w,
+                     half_height=cam.half_height * (h + 2 * pad) / h, width=w + 2 * pad, height=h + 2 * pad,
+                     distance=max(cam.distance, distance or 0.0))
+    if not pad:
+        atlas, n = _draw(cam, figures, figure_tile, T, (cols, per_pass, passes), scene, renderer, detail)
+        return RenderedTiles(atlas=atlas, origins=origins, passes=n)
+    big_shape = _atlas_shape(T, cam.width, cam.height)
+    big, n = _draw(cam, figures, figure_tile, T, big_shape, scene, renderer, detail)
+    atlas = np.zeros((passes * per_pass * h, cols * w, 4), dtype=np.uint8)
+    for t in range(T):  # per tile: one slice copy of the cell's middle
+        bx, by = (t % big_shape[0]) * cam.width + pad, (t // big_shape[0]) * cam.height + pad
+        ox, oy = origins[t].tolist()
+        atlas[oy:oy + h, ox:ox + w] = big[by:by + h, bx:bx + w]
+    return RenderedTiles(atlas=atlas, origins=origins, passes=n)
+
+
+def _draw(cam: Camera, figures, figure_tile, T: int, shape, scene: Scene, renderer: Renderer, detail):
+    """``(atlas, renderer calls)``: ``figures`` in a grid of ``shape = (columns, rows per pass, passes)`` cells."""
+    cols, per_pass, passes = shape
+    w, h = cam.width, cam.height
     atlas = np.zeros((passes * per_pass * h, cols * w, 4), dtype=np.uint8)
     lights = scene.lights
     right, up = cam.view.right, cam.view.up
@@ -87,10 +123,10 @@ def render_tiles(plan: TilePlan, scene: Scene, renderer: Renderer) -> RenderedTi
     for p in range(passes):  # usually one
         first, last = p * cols * per_pass, min(T, (p + 1) * cols * per_pass)
         if T == 1:
-            figs, pcam = plan.figures, cam
+            figs, pcam = tuple(figures), cam
         else:
             figs = []
-            for fig, t in zip(plan.figures, plan.figure_tile.tolist()):  # per tile: one translation
+            for fig, t in zip(figures, np.asarray(figure_tile).tolist()):  # per tile: one translation
                 if not first <= t < last:
                     continue
                 c, r = (t - first) % cols, (t - first) // cols
@@ -101,6 +137,6 @@ def render_tiles(plan: TilePlan, scene: Scene, renderer: Renderer) -> RenderedTi
                           half_height=per_pass * cam.half_height, width=cols * w, height=per_pass * h,
                           distance=cam.distance)
         rgba = renderer.render(RenderRequest(figures=tuple(figs), camera=pcam, tile=0, ambient=lights.ambient,
-                                             key=lights.key, fill=lights.fill, detail=plan.detail))
+                                             key=lights.key, fill=lights.fill, detail=detail))
         atlas[p * per_pass * h:(p + 1) * per_pass * h] = rgba
-    return RenderedTiles(atlas=atlas, origins=origins, passes=passes)
+    return atlas, passes

@@ -3,8 +3,11 @@
 The renderer gives premultiplied RGBA with a transparent background
 (:mod:`kaihara_kf.render.atlas`); :func:`compose_tiles` lays each figure's floor
 (:func:`kaihara_kf.render.floor.floor_layers`) over the tile background and the
-figure over that ("over", premultiplied), on the whole atlas at once. The sheet
-and the animated preview both compose here.
+figure over that ("over", premultiplied), on the whole atlas at once. Between floor
+and figure an :class:`Underlay` may lie: the ghosts' atlas at its opacity
+(:mod:`kaihara_kf.render.ghosts`), then the motion cues' lines
+(:mod:`kaihara_kf.render.strokes`), so the figure always hides them. The sheet and
+the animated preview both compose here.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ if TYPE_CHECKING:
     from .plan import TilePlan
     from .scenes import Scene
 
-__all__ = ["ComposedTiles", "compose_tiles", "filled"]
+__all__ = ["ComposedTiles", "Underlay", "compose_tiles", "filled"]
 
 
 def _rgb01(rgb) -> np.ndarray:
@@ -64,11 +67,52 @@ class ComposedTiles:
         return self.rgb[oy:oy + h, ox:ox + w]
 
 
-def compose_tiles(plan: TilePlan, rendered: RenderedTiles, scene: Scene) -> ComposedTiles:
+@dataclass(frozen=True, eq=False)
+class Underlay:
+    """What lies between the floor and the figures, in the atlas's pixels.
+
+    Attributes
+    ----------
+    ghosts : (Ha, Wa, 4) uint8 or None
+        Premultiplied RGBA (:func:`kaihara_kf.render.ghosts.render_ghosts`), laid at ``ghost_alpha``.
+    ghost_alpha : float
+    strokes : kaihara_kf.render.strokes.Strokes or None
+        The cue lines, laid over the ghosts.
+    """
+
+    ghosts: np.ndarray | None = None
+    ghost_alpha: float = 1.0
+    strokes: object = None
+
+
+def _touched_by(under: Underlay, touched: np.ndarray) -> np.ndarray:
+    if under.ghosts is not None:
+        touched = touched | (under.ghosts[..., 3] > 0)
+    if under.strokes is not None:
+        touched = touched.copy()
+        touched.reshape(-1)[under.strokes.index] = True
+    return touched
+
+
+def _lay_under(under: Underlay, idx: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """``base`` ``(n, 3)`` float32 0..1 at atlas pixels ``idx`` (sorted) with the underlay laid over it."""
+    if under.ghosts is not None:
+        g = under.ghosts.reshape(-1, 4)[idx].astype(np.float32) * np.float32(under.ghost_alpha / 255.0)
+        base = g[:, :3] + base * (np.float32(1.0) - g[:, 3:4])
+    s = under.strokes
+    if s is not None and len(s.index):
+        at = np.searchsorted(idx, s.index)  # every stroke pixel is in idx
+        base[at] = s.rgb + base[at] * (np.float32(1.0) - s.alpha)[:, None]
+    return base
+
+
+def compose_tiles(plan: TilePlan, rendered: RenderedTiles, scene: Scene, *,
+                  under: Underlay | None = None) -> ComposedTiles:
     """Floor under, figure over (premultiplied "over"), with numpy on the whole atlas.
 
-    Only the pixels that a figure or a floor touches are computed (gathered, blended
-    in float32, scattered back); every other pixel is the tile background.
+    Only the pixels that a figure, a floor or the ``under`` layers touch are computed
+    (gathered, blended in float32, scattered back); every other pixel is the tile
+    background.
     """
     atlas = rendered.atlas
     Ha, Wa = atlas.shape[:2]
@@ -105,6 +149,8 @@ def compose_tiles(plan: TilePlan, rendered: RenderedTiles, scene: Scene) -> Comp
         spread = float(np.abs(np.asarray(scene.floor.colour, float) - np.asarray(scene.tile.background, float)).max())
         faint = 0.45 / max(spread * float(scene.floor.opacity), 1e-9)
         touched = touched | (mask > faint)
+    if under is not None:
+        touched = _touched_by(under, touched)
     idx = np.flatnonzero(touched)
     bg = _rgb01(scene.tile.background).astype(np.float32)
     if mask is None:
@@ -112,6 +158,8 @@ def compose_tiles(plan: TilePlan, rendered: RenderedTiles, scene: Scene) -> Comp
     else:
         a = (np.float32(scene.floor.opacity) * mask.reshape(-1)[idx])[:, None]
         base = bg + a * (_rgb01(scene.floor.colour).astype(np.float32) - bg)
+    if under is not None:
+        base = _lay_under(under, idx, base if base.flags.writeable else np.array(base, dtype=np.float32))
     src = atlas.reshape(-1, 4)[idx]
     keep = np.float32(255.0) - src[:, 3:4].astype(np.float32)  # 255 × (1 − alpha)
     out = src[:, :3].astype(np.float32) + base * keep

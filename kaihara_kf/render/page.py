@@ -261,12 +261,18 @@ class TileInfo:
         ``(x0, y0, x1, y1)`` of the tile in the sheet, pixels.
     figure_box : tuple[int, int, int, int] or None
         Bounding box of the figure's pixels inside the tile, or None if empty.
+    trails : tuple[dict, ...]
+        The trails drawn in the tile (:meth:`kaihara_kf.render.cues.Trail.to_dict`).
+    ghosts : tuple[int, ...]
+        The frames of the ghosts drawn in the tile.
     """
 
     frame: int
     row: str
     box: tuple
     figure_box: tuple | None
+    trails: tuple = ()
+    ghosts: tuple = ()
 
 
 def draw_page(inp: SheetInput, plan: TilePlan, composed: ComposedTiles, page: PageLayout,

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from .scenes import Scene
     from .sheet import SheetInput
 
-__all__ = ["TilePlan", "plan_sheet", "plan_tiles", "display_offsets", "important_keyframes",
+__all__ = ["TilePlan", "plan_sheet", "plan_tiles", "display_offsets", "overlay_fades", "important_keyframes",
            "STRIP_COLUMNS", "CARD_POSES", "CARD_COLUMNS", "MAX_TILE_GROWTH", "TOLERANCE_PX"]
 
 #: Tiles per strip row; a strip has at most two rows.
@@ -82,6 +82,8 @@ class TilePlan:
         Overlay: pixel column of each pose's label; empty otherwise.
     spans : tuple
         Overlay: each pose's horizontal pixel extent ``(x0, x1)``.
+    offsets : (N, 3) float64 or None
+        Overlay: each figure's display offset from its real place (metres); None: none.
     """
 
     layout: str
@@ -97,6 +99,7 @@ class TilePlan:
     keyframes: np.ndarray
     label_x: np.ndarray = field(default_factory=lambda: np.zeros(0))
     spans: tuple = ()
+    offsets: np.ndarray | None = None
 
     def describe(self) -> dict:
         """The camera and tessellation as the sidecar records them (JSON-able)."""
@@ -143,6 +146,11 @@ def important_keyframes(inp: SheetInput, n: int) -> np.ndarray:
         return keyframes
     order = keyframes if inp.pick_order is None else np.asarray(inp.pick_order, dtype=np.int64)
     return np.sort(order[:n])
+
+
+def overlay_fades(n: int) -> np.ndarray:
+    """``(n,)`` how far each of the overlay's poses (time order) is faded towards the background."""
+    return 0.62 * (1.0 - np.arange(n) / max(n - 1, 1))
 
 
 def display_offsets(lo, hi, *, gap: float, max_gap: float) -> np.ndarray:
@@ -267,8 +275,9 @@ def _plan_overlay(inp: SheetInput, scene: Scene, clip: _Clip, keyframes) -> Tile
     sgn = -1.0 if travel < -0.25 * body.size else 1.0
     lo, hi = (lo, hi) if sgn > 0 else (-hi, -lo)
     off = display_offsets(lo, hi, gap=0.04 * body.size, max_gap=0.5 * body.size)
-    pos += (sgn * off)[:, None, None] * right[None, None, :]
-    fades = 0.62 * (1.0 - np.arange(K) / max(K - 1, 1))
+    shifts = (sgn * off)[:, None] * right[None, :]
+    pos += shifts[:, None, :]
+    fades = overlay_fades(K)
     figs = build_figures(body, pos, clip.colours, fades=fades, fade_to=_rgb01(scene.tile.background))
     grounds = clip.floor_at[frames]
     ext = _extents(figs, grounds, scene.floor.kind != "none")
@@ -289,4 +298,4 @@ def _plan_overlay(inp: SheetInput, scene: Scene, clip: _Clip, keyframes) -> Tile
     return TilePlan(layout="overlay", body=body, view=v, camera=cam,
                     detail=choose_detail(body, cam.metres_per_pixel, TOLERANCE_PX), frames=frames[:1],
                     rows=("overlay",), figures=tuple(figs), figure_tile=np.zeros(K, dtype=np.int64),
-                    grounds=grounds, keyframes=frames, label_x=label_x, spans=tuple(spans))
+                    grounds=grounds, keyframes=frames, label_x=label_x, spans=tuple(spans), offsets=shifts)

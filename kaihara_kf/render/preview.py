@@ -94,9 +94,9 @@ def clip_extras(analysis: Analysis, *, renderer: Renderer, scene: Scene | str | 
 def card_scene(scene: Scene) -> Scene:
     """``scenes/card.toml`` (layout, sizes, fonts, minimum figure size) in the look of ``scene``.
 
-    Colours, lights, floor, figure proportions and camera elevation come from
-    ``scene`` so the cards match the archive's sheets; with the default scene this
-    is ``card.toml`` itself.
+    Colours, lights, floor, figure proportions, camera elevation and motion cues
+    come from ``scene`` so the cards match the archive's sheets; with the default
+    scene this is ``card.toml`` itself.
     """
     from .scenes import load_scene
 
@@ -104,7 +104,7 @@ def card_scene(scene: Scene) -> Scene:
     return dataclasses.replace(
         card, sheet=dataclasses.replace(card.sheet, background=scene.sheet.background),
         tile=dataclasses.replace(card.tile, background=scene.tile.background),
-        figure=scene.figure, lights=scene.lights, floor=scene.floor, camera=scene.camera,
+        figure=scene.figure, lights=scene.lights, floor=scene.floor, camera=scene.camera, motion=scene.motion,
         labels=dataclasses.replace(card.labels, colour=scene.labels.colour))
 
 

@@ -1,7 +1,7 @@
 """Render presets: ``scenes/*.toml`` loaded into a frozen :class:`Scene`.
 
 A scene file has the tables ``[sheet] [tile] [figure] [lights] [floor] [camera]
-[labels]``; every key is optional and a missing one takes the value of
+[labels] [motion]``; every key is optional and a missing one takes the value of
 ``scenes/default.toml`` (the dataclass defaults below equal that file; a test
 checks it). Unknown tables or keys and bad values raise
 :class:`~kaihara_kf.errors.SceneError` naming the file and the key.
@@ -21,17 +21,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import SceneError
-from ..options import LAYOUTS
+from ..options import LAYOUTS, MAX_GHOSTS
 from ..resources import scenes_dir
 
 __all__ = ["Scene", "SheetStyle", "TileStyle", "FigureStyle", "LightStyle", "FloorStyle",
-           "CameraStyle", "LabelStyle", "SCENES_DIR", "scene_names", "load_scene", "resolve_scene"]
+           "CameraStyle", "LabelStyle", "MotionStyle", "SCENES_DIR", "scene_names", "load_scene", "resolve_scene"]
 
 #: Where the named presets live: the repository's ``scenes/``, shipped in the wheel
 #: as package data (:func:`kaihara_kf.resources.scenes_dir`).
 SCENES_DIR = scenes_dir()
 
 FLOORS = ("shadow", "grid", "none")
+#: ``motion.trails`` and ``motion.root_path``: always, never, or in the layouts where they
+#: read best (:data:`kaihara_kf.render.cues.AUTO_TRAIL_LAYOUTS`, ``AUTO_PATH_LAYOUTS``).
+AUTO_ON_OFF = ("auto", "on", "off")
 
 RGB = tuple  # (r, g, b) ints 0..255
 
@@ -93,6 +96,15 @@ class LabelStyle:
 
 
 @dataclass(frozen=True)
+class MotionStyle:
+    """Motion cues (:mod:`kaihara_kf.render.cues`): trails, the root path, ghosts."""
+
+    trails: str = "auto"
+    root_path: str = "auto"
+    ghosts: int = 0
+
+
+@dataclass(frozen=True)
 class Scene:
     """One render preset. Colours are ``(r, g, b)`` ints; sizes in pixels."""
 
@@ -104,6 +116,7 @@ class Scene:
     floor: FloorStyle = field(default_factory=FloorStyle)
     camera: CameraStyle = field(default_factory=CameraStyle)
     labels: LabelStyle = field(default_factory=LabelStyle)
+    motion: MotionStyle = field(default_factory=MotionStyle)
 
     def to_dict(self) -> dict:
         """JSON-able form (colours as ``#rrggbb``) for sidecars."""
@@ -120,7 +133,7 @@ class Scene:
 # --- validation -----------------------------------------------------------------
 
 _TABLES = {"sheet": SheetStyle, "tile": TileStyle, "figure": FigureStyle, "lights": LightStyle,
-           "floor": FloorStyle, "camera": CameraStyle, "labels": LabelStyle}
+           "floor": FloorStyle, "camera": CameraStyle, "labels": LabelStyle, "motion": MotionStyle}
 
 # (kind, lo, hi) per key; kinds: int, float, bool, colour, choice tuple
 _RULES = {
@@ -152,6 +165,9 @@ _RULES = {
     "camera.elevation": ("float", -89.0, 89.0),
     "labels.size": ("int", 6, 96),
     "labels.colour": ("colour",),
+    "motion.trails": ("choice", AUTO_ON_OFF),
+    "motion.root_path": ("choice", AUTO_ON_OFF),
+    "motion.ghosts": ("int", 0, MAX_GHOSTS),
 }
 
 _HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")

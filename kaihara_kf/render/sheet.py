@@ -50,28 +50,39 @@ One module per stage, each called once, in order:
 5. :func:`~kaihara_kf.render.png.encode_png` (``png.py``): PNG bytes without
    metadata.
 
+Motion cues (``trails``, ``ghosts``; :mod:`kaihara_kf.render.cues`) add, between
+steps 1 and 3: the trails and root path as geometry (``cues.py``), the ghosts drawn
+in a second atlas (``ghosts.py``, the same renderer and layout) and the lines
+projected with each tile's camera (``strokes.py``); the compositor lays them under
+the figures. A sheet without cues is drawn exactly as before (the same bytes).
+
 Every tile of a sheet shares one orthographic scale and one floor line. Output is
 deterministic: the same input gives the same bytes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from ..errors import UsageError
 from ..options import LAYOUTS
 from .atlas import render_tiles
-from .compose import compose_tiles
+from .compose import Underlay, compose_tiles
+from .cues import plan_cues, resolve_cues
 from .page import draw_page, layout_page
 from .plan import plan_sheet
 from .png import encode_png
 
 if TYPE_CHECKING:
     from .backend import Renderer
+    from .cues import SheetCues
+    from .ghosts import Ghosts
+    from .plan import TilePlan
     from .scenes import Scene
 
 __all__ = ["SheetInput", "SheetResult", "render_sheet"]
@@ -135,11 +146,15 @@ class SheetResult:
     camera : dict
         :meth:`kaihara_kf.render.plan.TilePlan.describe`: the camera and the tessellation.
     tiles : tuple[kaihara_kf.render.page.TileInfo, ...]
+        With the trails and ghosts drawn in each (empty without cues).
     timings : dict
-        Seconds per stage: plan, render, compose, layout, draw, png (and the
-        sums camera = plan, compose_total = compose + layout + draw + png).
+        Seconds per stage: plan, cues, render, ghosts, strokes, compose, layout, draw,
+        png (ghosts and strokes 0 without cues; the sums camera = plan, compose_total =
+        compose + layout + draw + png).
     spans : tuple
         Overlay: each pose's horizontal pixel extent ``(x0, x1)`` in the overlay image.
+    motion : dict
+        :meth:`kaihara_kf.render.cues.SheetCues.describe`: which cues were drawn.
     """
 
     png: bytes
@@ -149,11 +164,19 @@ class SheetResult:
     tiles: tuple
     timings: dict
     spans: tuple = ()
+    motion: dict = field(default_factory=dict)
 
 
 def render_sheet(inp: SheetInput, scene: Scene, *, layout: str | None = None, view="auto",
-                 renderer: Renderer | None = None) -> SheetResult:
-    """Plan, render, compose, lay out, draw and encode one sheet (default renderer: OSMesa)."""
+                 renderer: Renderer | None = None, trails: bool | None = None, ghosts: int | None = None,
+                 ghost_poses: Callable[[TilePlan], Ghosts] | None = None) -> SheetResult:
+    """Plan, render, compose, lay out, draw and encode one sheet (default renderer: OSMesa).
+
+    ``trails``, ``ghosts``: the motion cues (None: the scene's ``[motion]``, see
+    :func:`kaihara_kf.render.cues.resolve_cues`). ``ghost_poses``: instead of the
+    in-between poses, a function of the plan giving the ghosts to draw behind its
+    figures (:func:`kaihara_kf.render.ghosts.make_ghosts`).
+    """
     if renderer is None:
         from .backend import get_renderer
 
@@ -163,20 +186,55 @@ def render_sheet(inp: SheetInput, scene: Scene, *, layout: str | None = None, vi
         raise UsageError(f"unknown layout '{layout}'; choose one of {', '.join(LAYOUTS)}")
     if len(inp.keyframes) == 0:
         raise UsageError(f"{inp.name}: no keyframes to draw")
+    timings: dict = {}
     clock = [time.perf_counter()]
+
+    def lap(step: str) -> None:
+        now = time.perf_counter()
+        timings[step] = now - clock[-1]
+        clock.append(now)
+
     plan = plan_sheet(inp, scene, layout, view)
-    clock.append(time.perf_counter())
+    lap("plan")
+    cues = plan_cues(inp, plan, resolve_cues(scene, layout, trails, ghosts))
+    ghost_figs = ghost_poses(plan) if ghost_poses is not None else None
+    if ghost_figs is None and cues.settings.ghosts > 0:
+        from .ghosts import inbetween_ghosts
+
+        ghost_figs = inbetween_ghosts(inp, plan, scene, cues.settings.ghosts, cues.starts)
+    lap("cues")
     rendered = render_tiles(plan, scene, renderer)
-    clock.append(time.perf_counter())
-    composed = compose_tiles(plan, rendered, scene)
-    clock.append(time.perf_counter())
+    lap("render")
+    under = None
+    if cues.settings.any or ghost_figs is not None:
+        from .ghosts import render_ghosts
+        from .strokes import draw_strokes
+
+        atlas = render_ghosts(plan, ghost_figs, scene, renderer) if ghost_figs is not None and ghost_figs.figures else None
+        lap("ghosts")
+        under = Underlay(ghosts=atlas, ghost_alpha=ghost_figs.alpha if ghost_figs is not None else 1.0,
+                         strokes=draw_strokes(plan, cues, rendered, scene))
+        lap("strokes")
+    composed = compose_tiles(plan, rendered, scene, under=under)
+    lap("compose")
     page = layout_page(inp, plan, scene)
-    clock.append(time.perf_counter())
+    lap("layout")
     rgb, tiles = draw_page(inp, plan, composed, page, scene)
-    clock.append(time.perf_counter())
+    lap("draw")
     png = encode_png(rgb)
-    clock.append(time.perf_counter())
-    timings = dict(zip(("plan", "render", "compose", "layout", "draw", "png"), np.diff(clock).tolist()))
-    timings.update(camera=timings["plan"], compose_total=clock[-1] - clock[2], passes=rendered.passes)
+    lap("png")
+    timings.setdefault("ghosts", 0.0)
+    timings.setdefault("strokes", 0.0)
+    timings.update(camera=timings["plan"], passes=rendered.passes,
+                   compose_total=sum(timings[k] for k in ("compose", "layout", "draw", "png")))
+    if under is not None:
+        tiles = _with_cues(tiles, page, cues, ghost_figs)
     return SheetResult(png=png, size=page.size, layout=layout, camera=plan.describe(), tiles=tiles,
-                       timings=timings, spans=plan.spans)
+                       timings=timings, spans=plan.spans, motion=cues.describe())
+
+
+def _with_cues(tiles: tuple, page, cues: SheetCues, ghosts) -> tuple:
+    """Each placed tile (:func:`draw_page` returns them in placement order) with its trails and ghosts."""
+    return tuple(dataclasses.replace(info, trails=tuple(cues.tile_trails(pl.tile)),
+                                     ghosts=tuple(ghosts.tile_frames(pl.tile)) if ghosts is not None else ())
+                 for info, pl in zip(tiles, page.placements))
