@@ -61,6 +61,9 @@ def add_options(parser: argparse.ArgumentParser, groups=(), *, names=(), exclude
         if (opt.group not in groups and opt.name not in names) or opt.name in exclude:
             continue
         flag = "--" + opt.name.replace("_", "-")
+        if opt.kind == "bool":  # --trails / --no-trails; absent: None (the library's default)
+            parser.add_argument(flag, dest=opt.name, action=argparse.BooleanOptionalAction, default=None, help=opt.help)
+            continue
         kw = {"type": _option_type(opt.name, flag), "default": opt.default, "help": opt.help}
         if opt.minimum is not None and opt.maximum is not None:
             kw["help"] += f"; {opt.minimum:g} to {opt.maximum:g}"

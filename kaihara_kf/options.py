@@ -22,7 +22,7 @@ from .errors import UsageError
 __all__ = [
     "UNITS", "UNIT_ALIASES", "UNIT_WORDS", "parse_unit",
     "UP_AXES", "LAYOUTS", "BACKENDS", "DEFAULT_BACKEND", "VIEW_PRESETS",
-    "FPS_RANGE", "WIDTH_RANGE", "COUNT_RANGE", "METRES_PER_UNIT_RANGE",
+    "FPS_RANGE", "WIDTH_RANGE", "COUNT_RANGE", "MAX_GHOSTS", "METRES_PER_UNIT_RANGE",
     "Option", "OPTIONS", "option", "check_option",
 ]
 
@@ -90,6 +90,8 @@ FPS_RANGE = (1.0, 10_000.0)
 WIDTH_RANGE = (0.5, 100_000.0)
 #: Keyframe counts.
 COUNT_RANGE = (1, 10_000)
+#: Most ghosts (faded in-between poses) per tile or overlay gap.
+MAX_GHOSTS = 8
 
 
 # --- the option table --------------------------------------------------------------
@@ -100,7 +102,7 @@ class Option:
     """One user-facing option.
 
     name : the Python keyword and service field (``delta``); the CLI flag is ``--name``.
-    kind : 'int' | 'float' | 'str' | 'choice' | 'unit' | 'path'
+    kind : 'int' | 'float' | 'str' | 'choice' | 'unit' | 'path' | 'bool'
     group : 'read' | 'select' | 'render' — which stage takes it.
     choices : allowed values for 'choice' (a callable returning them, for lazy tables).
     minimum, maximum : inclusive range for 'int' and 'float'.
@@ -148,6 +150,11 @@ OPTIONS: tuple[Option, ...] = (
     Option("view", "str", "render", "camera: auto (chosen from the motion), front, side, top or "
            "azimuth,elevation in degrees", "auto|front|side|top|AZ,EL", default="auto"),
     Option("backend", "choice", "render", f"offscreen OpenGL (default {DEFAULT_BACKEND})", choices=BACKENDS),
+    # Motion cues (kaihara_kf.render.cues): None takes the scene's [motion] table.
+    Option("trails", "bool", "render", "draw the paths of the hands and feet since the previous keyframe, and the "
+           "root's path on the floor (default: the scene's, which draws them in the overlay and card layouts)"),
+    Option("ghosts", "int", "render", "faded in-between poses per tile, or per gap in the overlay (default: the "
+           "scene's, 0)", "N", minimum=0, maximum=MAX_GHOSTS),
 )
 
 _BY_NAME = {o.name: o for o in OPTIONS}
@@ -195,7 +202,15 @@ def check_option(name: str, value, *, label: str | None = None):
     if opt.kind == "unit":
         parse_unit(value, name=label)
         return value
+    if opt.kind == "bool":
+        v = _BOOLS.get(str(value).strip().lower()) if not isinstance(value, bool) else value
+        if v is None:
+            raise UsageError(f"{label}: expected true or false, got '{str(value)[:40]}'")
+        return v
     return str(value)
+
+
+_BOOLS = {"true": True, "1": True, "yes": True, "on": True, "false": False, "0": False, "no": False, "off": False}
 
 
 def _in_range(opt: Option, label: str, v):

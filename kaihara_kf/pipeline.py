@@ -267,7 +267,9 @@ class Summary:
     """A rendered summary: the analysis, the sheet PNG and its JSON-able sidecar.
 
     ``sidecar`` = :func:`keyframes_report` + ``camera``, ``scene``, ``layout``,
-    ``view``, ``image`` (size) and ``tiles`` (each tile's frame and box in the sheet).
+    ``view``, ``image`` (size), ``tiles`` (each tile's frame and box in the sheet; with
+    trails on, the trails drawn in it, with ghosts the ghosts' frames) and ``motion``
+    (which motion cues were drawn).
     """
 
     analysis: Analysis
@@ -294,14 +296,16 @@ def sheet_input(analysis: Analysis):
 
 def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout: str | None = None,
                     view: ViewLike = "auto", renderer: Renderer | None = None,
-                    backend: str | None = None) -> Summary:
+                    backend: str | None = None, trails: bool | None = None, ghosts: int | None = None) -> Summary:
     """The contact sheet of an analysis (:func:`kaihara_kf.render.sheet.render_sheet`) and its sidecar.
 
     ``scene``: a preset name, a path to a TOML file or a :class:`kaihara_kf.render.scenes.Scene`;
     ``layout``: grid | strip | overlay | card (default: the scene's); ``view``: auto | front |
     side | top | "AZ,EL"; ``renderer``: a :class:`kaihara_kf.render.backend.Renderer`,
-    or ``backend``: osmesa | egl | fake (default: the process-wide OSMesa one).
+    or ``backend``: osmesa | egl | fake (default: the process-wide OSMesa one);
+    ``trails``, ``ghosts``: the motion cues (None: the scene's; see :mod:`kaihara_kf.render.cues`).
     """
+    from .options import check_option
     from .render.backend import get_renderer
     from .render.scenes import resolve_scene
     from .render.sheet import render_sheet
@@ -309,7 +313,9 @@ def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout:
     sc = resolve_scene(scene)
     if renderer is None:
         renderer = get_renderer(backend)
-    result = render_sheet(sheet_input(analysis), sc, layout=layout, view=view, renderer=renderer)
+    trails, ghosts = check_option("trails", trails), check_option("ghosts", ghosts)
+    result = render_sheet(sheet_input(analysis), sc, layout=layout, view=view, renderer=renderer, trails=trails,
+                          ghosts=ghosts)
     sidecar = keyframes_report(analysis)
     sidecar.update(
         camera=result.camera,
@@ -317,21 +323,35 @@ def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout:
         layout=result.layout,
         view=str(view) if not isinstance(view, str) else view,
         image={"width": result.size[0], "height": result.size[1], "format": "png"},
-        tiles=[{"frame": t.frame, "row": t.row, "box": list(t.box)} for t in result.tiles],
+        tiles=[_tile_record(t, result.motion) for t in result.tiles],
+        motion=result.motion,
     )
     return Summary(analysis=analysis, png=result.png, sidecar=sidecar)
+
+
+def _tile_record(tile, motion: dict) -> dict:
+    """A tile as the sidecar lists it: frame, row, box, and the trails and ghosts drawn in it."""
+    out = {"frame": tile.frame, "row": tile.row, "box": list(tile.box)}
+    if motion.get("trails"):
+        out["trails"] = [dict(t) for t in tile.trails]
+    if motion.get("ghosts"):
+        out["ghosts"] = list(tile.ghosts)
+    return out
 
 
 def summarize(motion: PathLike, skeleton: PathLike | None = None, *, fps: float | None = None,
               unit: str | float | None = None, up: str | None = None, mapping: PathLike | None = None,
               count: int | None = None, delta: float | None = None, gamma: float | None = None,
               method: str | None = None, scene: SceneLike = "default", layout: str | None = None,
-              view: ViewLike = "auto", renderer: Renderer | None = None, backend: str | None = None) -> Summary:
+              view: ViewLike = "auto", renderer: Renderer | None = None, backend: str | None = None,
+              trails: bool | None = None, ghosts: int | None = None) -> Summary:
     """Read, analyse and render one clip: the one call the CLI, archive and service make."""
+    from .options import check_option
     from .render.camera import parse_view
     from .render.scenes import resolve_scene
 
     # Check the cheap options before the expensive work.
+    trails, ghosts = check_option("trails", trails), check_option("ghosts", ghosts)
     sc = resolve_scene(scene)
     if isinstance(view, str):
         parse_view(view)
@@ -341,7 +361,8 @@ def summarize(motion: PathLike, skeleton: PathLike | None = None, *, fps: float 
         renderer = get_renderer(backend)
     analysis = analyze_file(motion, skeleton, fps=fps, unit=unit, up=up, mapping=mapping,
                             count=count, delta=delta, gamma=gamma, method=method)
-    return render_analysis(analysis, scene=sc, layout=layout, view=view, renderer=renderer)
+    return render_analysis(analysis, scene=sc, layout=layout, view=view, renderer=renderer, trails=trails,
+                           ghosts=ghosts)
 
 
 def write_summary(summary: Summary, png_path: PathLike, json_path: PathLike | None = None) -> None:

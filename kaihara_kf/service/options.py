@@ -56,6 +56,8 @@ class JobOptions:
     scene: str = "default"
     layout: str | None = None
     view: str = "auto"
+    trails: bool | None = None
+    ghosts: int | None = None
     format: str = "png"
 
     def read_kwargs(self) -> dict:
@@ -116,6 +118,8 @@ def _property(opt: Option, scenes: tuple[str, ...]) -> dict:
         doc["maximum"] = min(opt.maximum, MAX_COUNT) if opt.name == "count" else opt.maximum
     elif opt.kind == "choice":
         doc.update(type="string", enum=list(opt.allowed()))
+    elif opt.kind == "bool":
+        doc["type"] = "boolean"
     elif opt.kind == "unit":
         doc.update(type="string", pattern=_UNIT_PATTERN)
     elif opt.name == "scene":

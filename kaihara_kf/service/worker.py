@@ -152,7 +152,8 @@ def run_job(job: Job) -> Result:
             return Result(ok=True, body=report, keyframes=keys, seconds=time.perf_counter() - t0)
         from ..pipeline import render_analysis
 
-        summary = render_analysis(analysis, scene=opts.scene, layout=opts.layout, view=opts.view)
+        summary = render_analysis(analysis, scene=opts.scene, layout=opts.layout, view=opts.view, trails=opts.trails,
+                                  ghosts=opts.ghosts)
         # The CLI's sidecar (keyframe report, camera, scene, tiles) plus the features.
         body = _jsonable(dict(summary.sidecar))
         body["features"] = _features_summary(analysis)
