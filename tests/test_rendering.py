@@ -105,15 +105,20 @@ def test_render_cli_writes_sheet_and_sidecar(walk_path, tmp_path):
     assert img.size == (side["image"]["width"], side["image"]["height"])
 
 
-def test_egl_backend_gives_the_same_bytes_as_osmesa(jump_path, tmp_path):
+@pytest.mark.parametrize("cues", [[], ["--trails", "--ghosts", "2"]], ids=["plain", "trails+ghosts"])
+def test_egl_backend_gives_the_same_bytes_as_osmesa(jump_path, tmp_path, cues):
     outs = {}
     for backend in ("egl", "osmesa"):
         out = tmp_path / f"{backend}.png"
-        r = _run(["render", str(jump_path), "-o", str(out), "--backend", backend])
+        r = _run(["render", str(jump_path), "-o", str(out), "--backend", backend, *cues])
         assert r.returncode == 0, r.stderr
         outs[backend] = out.read_bytes()
     assert Image.open(io.BytesIO(outs["egl"])).size[0] > 200
     assert outs["egl"] == outs["osmesa"]
+    if cues:  # the cues were drawn: not the plain sheet
+        plain = tmp_path / "plain.png"
+        assert _run(["render", str(jump_path), "-o", str(plain)]).returncode == 0
+        assert plain.read_bytes() != outs["osmesa"]
 
 
 def test_level_of_detail_looks_like_full_detail(walk_analysis, renderer):

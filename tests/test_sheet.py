@@ -176,8 +176,8 @@ def test_stages_are_separate_and_deterministic(walk_analysis_6):
     assert encode_png(rgb) == result.png
     assert [t.frame for t in tiles] == plan.frames.tolist() and result.tiles == tiles
     assert result.camera == plan.describe() and result.camera["tessellation"]["limb_sides"] == plan.detail.limb_sides
-    assert set(result.timings) == {"plan", "render", "compose", "layout", "draw", "png", "camera", "compose_total",
-                                   "passes"}
+    assert set(result.timings) == {"plan", "cues", "render", "ghosts", "strokes", "compose", "layout", "draw", "png",
+                                   "camera", "compose_total", "passes"}
 
 
 def test_png_writer_is_plain_and_lossless():
