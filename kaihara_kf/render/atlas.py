@@ -78,14 +78,15 @@ def render_tiles(plan: TilePlan, scene: Scene, renderer: Renderer) -> RenderedTi
 
 
 def render_figures(plan: TilePlan, figures, figure_tile, scene: Scene, renderer: Renderer, detail, *,
-                   pad: int = 0, distance: float | None = None) -> RenderedTiles:
+                   pad: int = 0, distance: float | None = None, flat: bool = False) -> RenderedTiles:
     """Draw ``figures`` (each standing in tile ``figure_tile[i]`` of ``plan``) into an atlas of the plan's layout.
 
     The atlas has :func:`render_tiles`' shape and origins whatever is drawn (the sheet's
     figures, or ghosts: :mod:`kaihara_kf.render.ghosts`). ``pad`` > 0 draws every cell
     ``pad`` pixels larger on each side and crops it, so a figure reaching up to ``2 pad``
     pixels out of its tile does not show in the neighbour's; ``distance`` (metres, at
-    least the plan's) keeps figures deeper than the plan's in front of the far plane.
+    least the plan's) keeps figures deeper than the plan's in front of the far plane;
+    ``flat`` draws them unlit (:class:`kaihara_kf.render.backend.RenderRequest`).
     """
     cam = plan.camera
     T = len(plan.frames)
@@ -100,10 +101,10 @@ def render_figures(plan: TilePlan, figures, figure_tile, scene: Scene, renderer:
                      half_height=cam.half_height * (h + 2 * pad) / h, width=w + 2 * pad, height=h + 2 * pad,
                      distance=max(cam.distance, distance or 0.0))
     if not pad:
-        atlas, n = _draw(cam, figures, figure_tile, T, (cols, per_pass, passes), scene, renderer, detail)
+        atlas, n = _draw(cam, figures, figure_tile, T, (cols, per_pass, passes), scene, renderer, detail, flat)
         return RenderedTiles(atlas=atlas, origins=origins, passes=n)
     big_shape = _atlas_shape(T, cam.width, cam.height)
-    big, n = _draw(cam, figures, figure_tile, T, big_shape, scene, renderer, detail)
+    big, n = _draw(cam, figures, figure_tile, T, big_shape, scene, renderer, detail, flat)
     atlas = np.zeros((passes * per_pass * h, cols * w, 4), dtype=np.uint8)
     for t in range(T):  # per tile: one slice copy of the cell's middle
         bx, by = (t % big_shape[0]) * cam.width + pad, (t // big_shape[0]) * cam.height + pad
@@ -112,7 +113,8 @@ def render_figures(plan: TilePlan, figures, figure_tile, scene: Scene, renderer:
     return RenderedTiles(atlas=atlas, origins=origins, passes=n)
 
 
-def _draw(cam: Camera, figures, figure_tile, T: int, shape, scene: Scene, renderer: Renderer, detail):
+def _draw(cam: Camera, figures, figure_tile, T: int, shape, scene: Scene, renderer: Renderer, detail,
+          flat: bool = False):
     """``(atlas, renderer calls)``: ``figures`` in a grid of ``shape = (columns, rows per pass, passes)`` cells."""
     cols, per_pass, passes = shape
     w, h = cam.width, cam.height
@@ -137,6 +139,6 @@ def _draw(cam: Camera, figures, figure_tile, T: int, shape, scene: Scene, render
                           half_height=per_pass * cam.half_height, width=cols * w, height=per_pass * h,
                           distance=cam.distance)
         rgba = renderer.render(RenderRequest(figures=tuple(figs), camera=pcam, tile=0, ambient=lights.ambient,
-                                             key=lights.key, fill=lights.fill, detail=detail))
+                                             key=lights.key, fill=lights.fill, detail=detail, flat=flat))
         atlas[p * per_pass * h:(p + 1) * per_pass * h] = rgba
     return atlas, passes

@@ -172,4 +172,4 @@ def render_ghosts(plan: TilePlan, ghosts: Ghosts, scene: Scene, renderer: Render
     """
     pad, distance = _reach(plan, ghosts)
     return render_figures(plan, ghosts.figures, ghosts.figure_tile, scene, renderer, ghosts.detail, pad=pad,
-                          distance=distance).atlas
+                          distance=distance, flat=True).atlas

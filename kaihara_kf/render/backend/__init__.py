@@ -48,6 +48,9 @@ class RenderRequest:
     detail : kaihara_kf.render.figures.Detail or None
         Tessellation (:func:`kaihara_kf.render.figures.choose_detail`); None: the full
         fixed detail.
+    flat : bool
+        Unlit: every surface its base colour (ghosts: a faint silhouette needs no
+        shading, and it costs a fraction of the lit shader per pixel).
     """
 
     figures: tuple
@@ -57,6 +60,7 @@ class RenderRequest:
     key: float = 3.2
     fill: float = 1.4
     detail: object = None
+    flat: bool = False
 
 
 @runtime_checkable

@@ -222,13 +222,15 @@ class PyrenderRenderer:
                 f"cannot create an offscreen OpenGL context with {platform} ({type(exc).__name__}): "
                 f"{_INSTALL[platform]}") from None
 
-    def _material(self, rgb):
+    def _material(self, rgb, flat: bool = False):
         key = tuple(round(c, 6) for c in rgb)
-        mat = self._materials.get(key)
+        mat = self._materials.get((key, flat))
         if mat is None:
-            mat = self._pr.MetallicRoughnessMaterial(
-                baseColorFactor=_srgb_to_linear(key) + [1.0], metallicFactor=0.0, roughnessFactor=0.75)
-            self._materials[key] = mat
+            # The flat shader writes the base colour as it is (no gamma): give it sRGB.
+            base = list(key) if flat else _srgb_to_linear(key)
+            mat = self._pr.MetallicRoughnessMaterial(baseColorFactor=base + [1.0], metallicFactor=0.0,
+                                                     roughnessFactor=0.75)
+            self._materials[(key, flat)] = mat
         return mat
 
     def build_scene(self, request):
@@ -245,12 +247,13 @@ class PyrenderRenderer:
             for key, rgb, transforms in fig.parts(request.detail):
                 groups.setdefault((key, tuple(round(c, 6) for c in rgb)), []).append(transforms)
         prims = []
+        flat = bool(getattr(request, "flat", False))
         # Spheres before cylinders: limb fragments inside a joint then fail the depth
         # test before shading (fewer shaded fragments; the picture is the same).
         for (key, rgb), parts in sorted(groups.items(), key=lambda g: g[0][0][0] != "sphere"):
             v, n, f = mesh_arrays(key)
             poses = np.concatenate(parts, axis=0) if len(parts) > 1 else np.asarray(parts[0], np.float64)
-            prims.append(pr.Primitive(positions=v, normals=n, indices=f, material=self._material(rgb),
+            prims.append(pr.Primitive(positions=v, normals=n, indices=f, material=self._material(rgb, flat),
                                       poses=poses))
         # One mesh node holding every primitive: pyrender draws a mesh's primitives in list
         # order, but separate mesh nodes in set (memory address) order, and where two
@@ -274,6 +277,8 @@ class PyrenderRenderer:
         cam = request.camera
         scene = self.build_scene(request)
         flags = self._pr.RenderFlags.OFFSCREEN | self._pr.RenderFlags.RGBA
+        if getattr(request, "flat", False):
+            flags |= self._pr.RenderFlags.FLAT
         with self._lock:
             if self._renderer is None:
                 raise RenderBackendError("this renderer was closed; call get_renderer() again")
