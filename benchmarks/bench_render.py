@@ -1,6 +1,6 @@
 """Rendering benchmark: whole warm sheets against a fixed per-tile pyrender reference.
 
-    python benchmarks/bench_render.py [--repeat 5] [--clips 02_01 135_06] [--images docs/images]
+    python benchmarks/bench_render.py [--repeat 5] [--clips 02_01 135_06] [--images docs/images [--only NAME ...]]
 
 For each clip (default CMU 02_01, a walk, and 135_06, 48 tiles), in one process:
 
@@ -22,8 +22,16 @@ tests: whole sheet <= 0.8x the reference, goal 0.5x). The first sheet of a proce
 (shader compile) is reported apart. ``--png`` prints the PNG encoder table (size
 against time for zlib levels and filters) for the last clip's sheet.
 
-``--images DIR`` also writes the example sheets there. Figures vary with machine load:
-compare ratios measured in the same run, not seconds across machines.
+**Motion cues** (issue #26): per clip, the grid and the overlay sheet from the analysis
+plain, with trails (and the root path), with 3 ghosts, and with both, alternating in
+one process; medians, the ratio to the plain sheet (target: trails <= 1.15) and the
+cue stages (``cues``: geometry, ``ghosts``: their render pass, ``strokes``: the lines,
+``compose``).
+
+``--images DIR`` also writes the example sheets there (``--only NAME ...``: just those,
+by file name without ``.png``, e.g. ``--only 05_06_trails 131_04_overlay`` for the two
+motion-cue pictures). Figures vary with machine load: compare ratios measured in the
+same run, not seconds across machines.
 """
 
 from __future__ import annotations
@@ -151,6 +159,41 @@ def reference_plan(analysis, scene):
     return plan_sheet(sheet_input(analysis), scene, "grid")
 
 
+# --- motion cues ---------------------------------------------------------------------
+
+CUE_VARIANTS = (("plain", {"trails": False, "ghosts": 0}), ("trails", {"trails": True, "ghosts": 0}),
+                ("ghosts 3", {"trails": False, "ghosts": 3}), ("trails + ghosts 3", {"trails": True, "ghosts": 3}))
+CUE_STAGES = ("cues", "render", "ghosts", "strokes", "compose")
+
+
+def cue_costs(analysis, scene, renderer, repeat: int, layouts=("grid", "overlay")) -> None:
+    """Print the cost of trails and ghosts against the plain sheet, variants alternating in one process."""
+    from kaihara_kf.pipeline import sheet_input
+    from kaihara_kf.render.sheet import render_sheet
+
+    inp = sheet_input(analysis)
+    for layout in layouts:
+        runs = {name: {"sheet": [], **{k: [] for k in CUE_STAGES}} for name, _ in CUE_VARIANTS}
+        for name, kw in CUE_VARIANTS:  # warm: shaders, materials of the ghost colours
+            render_sheet(inp, scene, layout=layout, renderer=renderer, **kw)
+        for _ in range(repeat):
+            for name, kw in CUE_VARIANTS:
+                t = time.perf_counter()
+                res = render_sheet(inp, scene, layout=layout, renderer=renderer, **kw)
+                runs[name]["sheet"].append(time.perf_counter() - t)
+                for k in CUE_STAGES:
+                    runs[name][k].append(res.timings[k])
+        plain = _median(runs["plain"]["sheet"])
+        print(f"  {layout}: sheet from analysis, median of {repeat}; stages in ms ({', '.join(CUE_STAGES)})")
+        for name, _ in CUE_VARIANTS:
+            med = _median(runs[name]["sheet"])
+            ratios = [v / p for v, p in zip(runs[name]["sheet"], runs["plain"]["sheet"])]
+            note = "   (target <= 1.15)" if name == "trails" else ""
+            stages = " ".join(f"{_median(runs[name][k]) * 1000:6.1f}" for k in CUE_STAGES)
+            print(f"    {name:<20}{med * 1000:8.1f} ms  {med / plain:5.2f} x plain (per-run median "
+                  f"{_median(ratios):.2f}){note}   [{stages}]")
+
+
 # --- PNG table -----------------------------------------------------------------------
 
 def png_table(rgb):
@@ -188,6 +231,9 @@ def main(argv=None) -> int:
     ap.add_argument("--clips", nargs="+", default=["02_01", "135_06"])
     ap.add_argument("--png", action="store_true", help="also print the PNG encoder table")
     ap.add_argument("--images", metavar="DIR", help="also write the example sheets here")
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="with --images: only these pictures (file names "
+                                                              "without .png)")
+    ap.add_argument("--no-cues", action="store_true", help="skip the motion-cue (trails, ghosts) costs")
     args = ap.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -246,6 +292,9 @@ def main(argv=None) -> int:
         ratios = [w / r for w, r in zip(runs["whole"], runs["reference"])]
         print(f"  per-run ratio whole / reference         median {_median(ratios):.2f}  "
               f"min {min(ratios):.2f}  max {max(ratios):.2f}")
+        if not args.no_cues:
+            print(f"{clip}: motion cues against the plain sheet (trails with the root path where it is drawn)")
+            cue_costs(a, scene, renderer, args.repeat)
         if args.png:
             import io
 
@@ -267,11 +316,18 @@ def main(argv=None) -> int:
                 ("02_01", "default", "overlay"), ("13_39", "default", "overlay"), ("02_01", "thumbnail", None),
                 ("135_06", "thumbnail", None), ("02_01", "paper", None), ("135_06", "card", "card"),
                 ("13_39", "card", "card")]
-        for clip, sc, layout in jobs:
-            a = analyze_file(CMU / f"{clip}.amc")
-            s = render_analysis(a, scene=sc, layout=layout, renderer=renderer)
+        jobs = [(c, sc, lay, {}, None) for c, sc, lay in jobs]
+        # Motion cues (#26): a grid with trails, an overlay with its trails and root path.
+        jobs += [("05_06", "default", None, {"trails": True}, "05_06_trails"),
+                 ("131_04", "default", "overlay", {}, "131_04_overlay")]
+        for clip, sc, layout, kw, name in jobs:
             suffix = "" if (sc, layout) == ("default", None) else f"_{layout}" if sc == "default" else f"_{sc}"
-            path = out / f"{clip}{suffix}.png"
+            name = name or f"{clip}{suffix}"
+            if args.only and name not in args.only:
+                continue
+            a = analyze_file(CMU / f"{clip}.amc")
+            s = render_analysis(a, scene=sc, layout=layout, renderer=renderer, **kw)
+            path = out / f"{name}.png"
             atomic_write_bytes(path, s.png)
             os.chmod(path, 0o644)
             print(f"  wrote {path}")

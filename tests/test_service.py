@@ -172,6 +172,24 @@ def test_summary_json_round_trip(server, walk_upload, analyse_walk):
     assert "kaihara-kf-req-" not in json.dumps(body)
 
 
+def test_summary_takes_the_motion_cue_options(server, walk_upload, walk_path):
+    from kaihara_kf.pipeline import summarize
+
+    local = summarize(walk_path, count=4, method="kaihara", trails=True, ghosts=1)
+    with server.client() as c:
+        params = {"count": 4, "method": "kaihara", "trails": "true", "ghosts": 1}
+        r = c.post("/v1/summaries", files=_files(walk_upload), params=params)
+        assert r.status_code == 200, r.text
+        assert r.content == local.png
+        r = c.post("/v1/summaries", files=_files(walk_upload), params={**params, "format": "json"})
+        assert r.status_code == 200, r.text
+        body = r.json()
+        assert body["motion"]["trails"] is True and body["motion"]["ghosts"] == 1
+        assert all("trails" in t and len(t["ghosts"]) <= 1 for t in body["tiles"])
+        r = c.post("/v1/summaries", files=_files(walk_upload), params={"trails": "perhaps"})
+        assert r.status_code == 422 and "trails" in r.text
+
+
 def test_bvh_round_trip(server, cmu_bvh_dir):
     data = (cmu_bvh_dir / "02_01.bvh").read_bytes()
     with server.client() as c:

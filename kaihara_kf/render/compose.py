@@ -89,7 +89,8 @@ def _touched_by(under: Underlay, touched: np.ndarray) -> np.ndarray:
     if under.ghosts is not None:
         touched = touched | (under.ghosts[..., 3] > 0)
     if under.strokes is not None:
-        touched = touched.copy()
+        if not touched.flags.owndata:  # a view of the atlas's alpha test: do not write through it
+            touched = touched.copy()
         touched.reshape(-1)[under.strokes.index] = True
     return touched
 
