@@ -375,3 +375,23 @@ def test_trails_and_ghosts_options_in_every_shell(walk_path, tmp_path):
     assert json.loads(out.with_suffix(".json").read_text())["motion"]["trails"] is False
     r = run_cli("render", str(walk_path), "-o", str(out), "--ghosts", "12")
     assert r.returncode == 2 and "--ghosts" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_any_poses_can_be_drawn_as_ghosts_behind_a_sheet(walk_analysis):
+    """The hook a comparison of two versions of a clip uses: the other version's poses as ghosts."""
+    from kaihara_kf.render.ghosts import make_ghosts
+    from kaihara_kf.render.sheet import render_sheet
+
+    inp, scene = sheet_input(walk_analysis), Scene()
+    older = inp.positions + np.array([0.0, 0.0, 0.15])  # "the old take": the same walk, 15 cm aside
+    calls = []
+
+    def old_poses(plan):
+        calls.append(plan)
+        return make_ghosts(plan, older[plan.frames], np.arange(len(plan.frames)), scene, frames=plan.frames)
+
+    res = render_sheet(inp, scene, renderer=FakeRenderer(), ghost_poses=old_poses)
+    plain = render_sheet(inp, scene, renderer=FakeRenderer())
+    assert len(calls) == 1 and res.png != plain.png
+    assert [t.ghosts for t in res.tiles] == [(t.frame,) for t in res.tiles]
+    assert res.motion["ghosts"] == 0 and res.timings["ghosts"] > 0
