@@ -386,12 +386,19 @@ def test_any_poses_can_be_drawn_as_ghosts_behind_a_sheet(walk_analysis):
     older = inp.positions + np.array([0.0, 0.0, 0.15])  # "the old take": the same walk, 15 cm aside
     calls = []
 
+    grey = np.full((3, 3), 0.5)
+
     def old_poses(plan):
         calls.append(plan)
-        return make_ghosts(plan, older[plan.frames], np.arange(len(plan.frames)), scene, frames=plan.frames)
+        return make_ghosts(plan, older[plan.frames], np.arange(len(plan.frames)), scene, frames=plan.frames,
+                           fades=np.zeros(len(plan.frames)), colours=grey, alpha=1.0)
 
     res = render_sheet(inp, scene, renderer=FakeRenderer(), ghost_poses=old_poses)
     plain = render_sheet(inp, scene, renderer=FakeRenderer())
     assert len(calls) == 1 and res.png != plain.png
     assert [t.ghosts for t in res.tiles] == [(t.frame,) for t in res.tiles]
     assert res.motion["ghosts"] == 0 and res.timings["ghosts"] > 0
+    img = np.asarray(Image.open(io.BytesIO(res.png)).convert("RGB")).astype(int)
+    before = np.asarray(Image.open(io.BytesIO(plain.png)).convert("RGB")).astype(int)
+    added = np.abs(img - before).sum(-1) > 0
+    assert (np.abs(img[added] - 128).max(axis=-1) <= 2).mean() > 0.5  # mostly the given grey, opaque

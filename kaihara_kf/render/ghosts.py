@@ -2,8 +2,9 @@
 
 A ghost is an ordinary posed figure (:func:`kaihara_kf.render.figures.build_figures`)
 at a coarser tessellation (:data:`GHOST_TOLERANCE_PX`: outlines within a pixel of
-round, about half the triangles), its colours mixed towards the tile background, drawn
-by the same renderer into an atlas of its own with the sheet's layout
+round, about a third of the triangles), its colours mixed towards the tile background,
+drawn unlit (a faint silhouette needs no shading) by the same renderer into an atlas of
+its own with the sheet's layout
 (:func:`kaihara_kf.render.atlas.render_figures`, one instanced mesh per colour and
 mesh) and laid by the compositor between the floor and the sheet's figures at
 :data:`GHOST_ALPHA`. Ghosts are never framed: one reaching out of its tile is cut at
@@ -20,6 +21,9 @@ The API, in the order a caller uses it:
 :func:`render_ghosts`
     Their premultiplied RGBA atlas, ready for
     :func:`kaihara_kf.render.compose.compose_tiles` (``under=Underlay(ghosts=...)``).
+
+Or, for a whole sheet, ``render_sheet(inp, scene, ghost_poses=f)`` with ``f(plan) ->
+Ghosts`` (:func:`kaihara_kf.render.sheet.render_sheet`).
 """
 
 from __future__ import annotations
@@ -93,11 +97,14 @@ def _colours(scene: Scene) -> np.ndarray:
 
 
 def make_ghosts(plan: TilePlan, positions, figure_tile, scene: Scene, *, frames=None, fades=None,
-                alpha: float = GHOST_ALPHA) -> Ghosts:
+                alpha: float = GHOST_ALPHA, colours=None) -> Ghosts:
     """Ghosts of ``positions`` ``(G, P, 3)`` (metres, the plan's coordinates) in tiles ``figure_tile`` ``(G,)``.
 
     ``fades`` ``(G,)`` 0..1 mixes each ghost's colours towards the tile background
-    (default: :data:`_FADE_NEW`); ``frames`` ``(G,)`` is what the sidecar reports (default -1).
+    (default: :data:`_FADE_NEW`); ``frames`` ``(G,)`` is what the sidecar reports (default
+    -1); ``alpha`` the layer's opacity; ``colours`` ``(3, 3)`` sRGB 0..1 for the centre,
+    left and right (default: the scene's figure colours). A ghost wholly outside its
+    tile is left out. In the overlay, add the plan's display ``offsets`` to the poses.
     """
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, *plan.figures[0].points.shape)
     G = len(pos)
@@ -105,7 +112,8 @@ def make_ghosts(plan: TilePlan, positions, figure_tile, scene: Scene, *, frames=
     fades = np.full(G, _FADE_NEW) if fades is None else np.asarray(fades, dtype=np.float64)
     frames = np.full(G, -1, dtype=np.int64) if frames is None else np.asarray(frames, dtype=np.int64)
     bg = np.asarray(scene.tile.background, dtype=np.float64) / 255.0
-    figs = build_figures(plan.body, pos, _colours(scene), fades=fades, fade_to=bg) if G else []
+    rgb = _colours(scene) if colours is None else np.asarray(colours, dtype=np.float64).reshape(3, 3)
+    figs = build_figures(plan.body, pos, rgb, fades=fades, fade_to=bg) if G else []
     seen = np.array([_overflow(plan, f, t) < np.inf for f, t in zip(figs, tiles.tolist())], dtype=bool).reshape(G)
     return Ghosts(figures=tuple(f for f, s in zip(figs, seen) if s), figure_tile=tiles[seen], frames=frames[seen],
                   detail=choose_detail(plan.body, plan.camera.metres_per_pixel, GHOST_TOLERANCE_PX),
