@@ -72,6 +72,10 @@ def add_options(parser: argparse.ArgumentParser, groups=(), *, names=(), exclude
     for opt in OPTIONS:
         if (opt.group not in groups and opt.name not in names) or opt.name in exclude:
             continue
+        if opt.kind == "bool":  # --trails / --no-trails; absent: None (the library's default)
+            parser.add_argument(opt.flag, dest=opt.name, action=argparse.BooleanOptionalAction, default=None,
+                                help=opt.help_text())
+            continue
         kw = {"type": _option_type(opt.name), "default": opt.default, "help": opt.help_text()}
         if opt.minimum is not None and opt.maximum is not None:
             kw["help"] += f"; {opt.minimum:g} to {opt.maximum:g}"

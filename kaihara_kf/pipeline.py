@@ -317,7 +317,9 @@ class Summary:
     """A rendered summary: the analysis, the sheet PNG and its JSON-able sidecar.
 
     ``sidecar`` = :func:`keyframes_report` + ``camera``, ``scene``, ``layout``,
-    ``view``, ``image`` (size) and ``tiles`` (each tile's frame and box in the sheet).
+    ``view``, ``image`` (size), ``tiles`` (each tile's frame and box in the sheet; with
+    trails on, the trails drawn in it, with ghosts the ghosts' frames) and ``motion``
+    (which motion cues were drawn).
     """
 
     analysis: Analysis
@@ -344,20 +346,23 @@ def sheet_input(analysis: Analysis):
 
 def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout: str | None = None,
                     view: ViewLike = "auto", renderer: Renderer | None = None,
-                    backend: str | None = None) -> Summary:
+                    backend: str | None = None, trails: bool | None = None, ghosts: int | None = None) -> Summary:
     """The contact sheet of an analysis (:func:`kaihara_kf.render.sheet.render_sheet`) and its sidecar.
 
     ``scene``: a preset name, a path to a TOML file or a :class:`kaihara_kf.render.scenes.Scene`;
     ``layout``: grid | strip | overlay | card (default: the scene's); ``view``: auto | front |
     side | top | "AZ,EL"; ``renderer``: a :class:`kaihara_kf.render.backend.Renderer`,
-    or ``backend``: osmesa | egl | fake (default: the process-wide OSMesa one).
+    or ``backend``: osmesa | egl | fake (default: the process-wide OSMesa one);
+    ``trails``, ``ghosts``: the motion cues (None: the scene's; see :mod:`kaihara_kf.render.cues`).
     """
     from .render.sheet import render_sheet  # Pillow, trimesh and the GL backend: only when rendering
 
     sc = resolve_scene(scene)
     if renderer is None:
         renderer = get_renderer(backend)
-    result = render_sheet(sheet_input(analysis), sc, layout=layout, view=view, renderer=renderer)
+    trails, ghosts = check_option("trails", trails), check_option("ghosts", ghosts)
+    result = render_sheet(sheet_input(analysis), sc, layout=layout, view=view, renderer=renderer, trails=trails,
+                          ghosts=ghosts)
     sidecar = keyframes_report(analysis)
     sidecar.update(
         camera=result.camera,
@@ -365,22 +370,37 @@ def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout:
         layout=result.layout,
         view=str(view) if not isinstance(view, str) else view,
         image={"width": result.size[0], "height": result.size[1], "format": "png"},
-        tiles=[{"frame": t.frame, "row": t.row, "box": list(t.box)} for t in result.tiles],
+        tiles=[_tile_record(t, result.motion) for t in result.tiles],
+        motion=result.motion,
     )
     return Summary(analysis=analysis, png=result.png, sidecar=sidecar)
+
+
+def _tile_record(tile, motion: dict) -> dict:
+    """A tile as the sidecar lists it: frame, row, box, and the trails and ghosts drawn in it."""
+    out = {"frame": tile.frame, "row": tile.row, "box": list(tile.box)}
+    if motion.get("trails"):
+        out["trails"] = [dict(t) for t in tile.trails]
+    if motion.get("ghosts"):
+        out["ghosts"] = list(tile.ghosts)
+    return out
 
 
 def summarize(motion: PathLike, skeleton: PathLike | None = None, *, fps: float | None = None,
               unit: str | float | None = None, up: str | None = None, mapping: PathLike | None = None,
               count: int | None = None, delta: float | None = None, gamma: float | None = None,
               method: str | None = None, scene: SceneLike = "default", layout: str | None = None,
-              view: ViewLike = "auto", renderer: Renderer | None = None, backend: str | None = None) -> Summary:
+              view: ViewLike = "auto", renderer: Renderer | None = None, backend: str | None = None,
+              trails: bool | None = None, ghosts: int | None = None) -> Summary:
     """Read, analyse and render one clip file: the command line's call (:func:`summarize_bytes`
     is the workers')."""
-    sc, renderer = _render_setup(scene, view, renderer, backend)  # the cheap checks before the work
+    # The cheap checks before the work.
+    trails, ghosts = check_option("trails", trails), check_option("ghosts", ghosts)
+    sc, renderer = _render_setup(scene, view, renderer, backend)
     analysis = analyze_file(motion, skeleton, fps=fps, unit=unit, up=up, mapping=mapping,
                             count=count, delta=delta, gamma=gamma, method=method)
-    return render_analysis(analysis, scene=sc, layout=layout, view=view, renderer=renderer)
+    return render_analysis(analysis, scene=sc, layout=layout, view=view, renderer=renderer, trails=trails,
+                           ghosts=ghosts)
 
 
 def summarize_bytes(motion: bytes, name: str, *, skeleton: bytes | None = None, skeleton_name: str | None = None,
@@ -400,7 +420,8 @@ def summarize_bytes(motion: bytes, name: str, *, skeleton: bytes | None = None, 
                                  render["backend"])
     analysis = analyze_bytes(motion, name, skeleton=skeleton, skeleton_name=skeleton_name, options=options,
                              max_bytes=max_bytes, max_frames=max_frames)
-    return render_analysis(analysis, scene=sc, layout=render["layout"], view=render["view"], renderer=renderer)
+    return render_analysis(analysis, scene=sc, layout=render["layout"], view=render["view"], renderer=renderer,
+                           trails=render["trails"], ghosts=render["ghosts"])
 
 
 def _render_setup(scene: SceneLike, view: ViewLike, renderer, backend):
