@@ -69,21 +69,19 @@ def _runs(flags) -> list[tuple[int, int]]:
 
 
 def _card_figure_heights(rgb: np.ndarray) -> list[int]:
-    """Height in pixels of the figure in each tile of a card image (tiles: the white boxes), row by row."""
+    """Height in pixels of the figure in each tile of a card image (tiles: the white boxes), row by row.
+
+    Tiles are found from the rows and columns that hold any white pixel (the page around
+    them has none; a tile's margins always do), so neither the figure nor the trails
+    drawn across a tile split it.
+    """
     white = (rgb == 255).all(axis=-1)
+    spans = lambda counts: [r for r in _runs(counts > 0) if r[1] - r[0] >= 40]  # noqa: E731
     heights = []
-    y = 0
-    while y < len(rgb):
-        tops = [r for r in _runs(white[y]) if r[1] - r[0] >= 40]  # a row of tiles starts here
-        if not tops:
-            y += 1
-            continue
-        bottom = y + 1
-        for x0, x1 in tops:
-            y0, y1 = next(r for r in _runs(white[:, x0 + 1]) if r[0] <= y < r[1])  # the tile's left edge
-            heights.append(_figure_height(rgb[y0:y1, x0:x1]))
-            bottom = max(bottom, y1)
-        y = bottom
+    for y0, y1 in spans(white.sum(axis=1)):
+        for x0, x1 in spans(white.sum(axis=0)):
+            if white[y0:y1, x0:x1].mean() > 0.5:  # a tile (the last row may hold fewer)
+                heights.append(_figure_height(rgb[y0:y1, x0:x1]))
     return heights
 
 
