@@ -91,7 +91,10 @@ def _columns(layout: str, scene: Scene, n: int) -> int:
         return n if n <= CARD_COLUMNS else -(-n // 2)
     if layout == "overlay":
         return 1
-    return n if scene.sheet.columns == 0 else min(scene.sheet.columns, n)
+    if scene.sheet.columns == 0 or n <= scene.sheet.columns:
+        return n
+    rows = -(-n // scene.sheet.columns)
+    return -(-n // rows)  # rows as even as they go: 9 keyframes read as 5 + 4, not 8 + 1
 
 
 def _header_parts(inp: SheetInput, plan: TilePlan) -> list:
