@@ -7,10 +7,11 @@ inside the changed ranges (at most :data:`MAX_TILES`; a clip that did not change
 shows its keyframes). Each tile is one camera (the project's automatic view of NEW,
 one scale for the sheet, framed to hold both versions) and three layers:
 
-1. OLD, rendered by the same renderer as its own figure set in :data:`GHOST_RGB`,
-   composed at :data:`GHOST_ALPHA` over the tile and NEW's floor shadow — the ghost;
-2. a glow in :data:`MARK_RGB` around NEW's limbs of every body part whose deviation
-   at that moment is over the tolerance — the changed limbs marked;
+1. a glow in :data:`MARK_RGB` around NEW's limbs of every body part whose deviation
+   at that moment is over the tolerance — the changed limbs marked — over the tile and
+   NEW's floor shadow;
+2. OLD, rendered by the same renderer as its own figure set in :data:`GHOST_RGB`,
+   composed at :data:`GHOST_ALPHA` — the ghost;
 3. NEW in its own colours, opaque, on top.
 
 When the pose changed and the placement change is one turn and shift of the whole clip
@@ -231,21 +232,22 @@ def _changed_segments(result: MotionDiff, plan, rows) -> tuple[list, list]:
 
 
 def _layers(result: MotionDiff, new_plan, old_plan, rows, scene, renderer):
-    """Render both figure sets and stack ghost, glow and NEW over the tile and NEW's floor."""
+    """Render both figure sets; stack the glow, the ghost and NEW over the tile and NEW's floor."""
     from ..render.atlas import RenderedTiles, render_tiles
     from ..render.compose import compose_tiles
 
     new_r = render_tiles(new_plan, scene, renderer)
     old_r = render_tiles(old_plan, scene, renderer)
-    ghost = np.round(old_r.atlas.astype(np.float32) * np.float32(GHOST_ALPHA)).astype(np.uint8)
-    base = compose_tiles(new_plan, RenderedTiles(atlas=ghost, origins=old_r.origins, passes=old_r.passes), scene)
+    empty = RenderedTiles(atlas=np.zeros_like(new_r.atlas), origins=new_r.origins, passes=0)
+    rgb = compose_tiles(new_plan, empty, scene).rgb.astype(np.float32)  # tile and NEW's floor
     segs, parts = _changed_segments(result, new_plan, rows)
     radius_px = 2.6 * new_plan.body.radius / new_plan.camera.metres_per_pixel + 1.5
     glow = _glow(new_plan, segs, new_r.origins, new_r.atlas.shape[:2], radius_px) * np.float32(MARK_ALPHA)
-    rgb = base.rgb.astype(np.float32)
     rgb += glow[..., None] * (np.asarray(MARK_RGB, np.float32) - rgb)
-    src = new_r.atlas.astype(np.float32)
-    rgb = src[..., :3] + rgb * (1.0 - src[..., 3:4] / np.float32(255.0))
+    one = np.float32(1.0 / 255.0)
+    for atlas, weight in ((old_r.atlas, np.float32(GHOST_ALPHA)), (new_r.atlas, np.float32(1.0))):
+        src = atlas.astype(np.float32) * weight  # premultiplied "over"
+        rgb = src[..., :3] + rgb * (1.0 - src[..., 3:4] * one)
     return np.clip(rgb + np.float32(0.5), 0, 255).astype(np.uint8), new_r.origins, parts
 
 
