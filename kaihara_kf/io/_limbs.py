@@ -110,7 +110,8 @@ def unit(v):
 
 def fail(detail: str):
     raise MappingError(None, None, f"could not find the body's landmarks from the skeleton: {detail}; "
-                                   f"give a mapping file with --mapping (see examples/mapping.example.toml)")
+                                   f"give a landmark mapping file (see examples/mapping.example.toml)",
+                       option="mapping")
 
 
 def find_pairs(tree: Tree, tau: float):

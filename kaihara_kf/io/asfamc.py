@@ -32,8 +32,8 @@ from ._text import (MAX_ANGLE_DEG, MAX_LENGTH_M, ReadLimitError, check_text, dec
 from .asf import parse_asf, read_asf
 from .mapping import load_mapping
 
-__all__ = ["read", "read_bytes", "read_asf", "read_amc", "parse_asf", "parse_amc",
-           "find_skeleton", "skeleton_candidates", "DEFAULT_FPS"]
+# Paths and companion skeletons are kaihara_kf.io's (read_motion, find_skeleton, companion_skeletons).
+__all__ = ["read_bytes", "read_asf", "read_amc", "parse_asf", "parse_amc", "DEFAULT_FPS"]
 
 #: CMU captures at 120 Hz; AMC files carry no rate.
 DEFAULT_FPS = 120.0
@@ -432,23 +432,3 @@ def read_bytes(data: bytes, name: str, skeleton: bytes | None, skeleton_name: st
     clip = parse_amc(data, name, sk, fps=options.fps, max_frames=options.max_frames)
     return replace(clip, warnings=(*notes, *clip.warnings)) if notes else clip
 
-
-def skeleton_candidates(motion) -> list[Path]:
-    """Where the ASF for a motion may be (:func:`kaihara_kf.io.companion_skeletons`)."""
-    from . import companion_skeletons
-
-    return companion_skeletons(motion)
-
-
-def find_skeleton(motion) -> Path:
-    """The companion skeleton (:func:`kaihara_kf.io.find_skeleton`)."""
-    from . import find_skeleton as _find
-
-    return _find(motion)
-
-
-def read(motion, skeleton_path=None, options=None) -> Clip:
-    """Read an ``.amc`` file (path API; :func:`kaihara_kf.io.read_motion` does the work)."""
-    from . import read_motion
-
-    return read_motion(motion, skeleton_path, options)
