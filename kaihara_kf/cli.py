@@ -353,9 +353,38 @@ def _cmd_inspect(args) -> int:
     return 0
 
 
+# --- diff -----------------------------------------------------------------------
+
+def _add_diff(sub) -> None:
+    p = sub.add_parser("diff", help="what changed between two versions of a motion (exit 0 same, 1 different)",
+                       description="Compare two versions of a motion (any formats the readers take; skeletons "
+                                   "are found beside each motion), or with --base every changed clip against "
+                                   "its version in a folder or a git revision. Exit 0 the same motion within "
+                                   "the tolerance, 1 different, 2 bad input; with --base 3 when a clip could "
+                                   "not be read.")
+    p.add_argument("paths", nargs="*", metavar="OLD NEW | PATHS",
+                   help="two motion files; with --base: clips, folders or - (paths on standard input), "
+                        "default every changed clip")
+    add_options(p, ("diff",))
+    p.add_argument("-o", "--output", metavar="DIR", help="write the picture and the JSON report here")
+    p.add_argument("--markdown", metavar="FILE", help="write the Markdown for a pull-request comment")
+    p.add_argument("--image-url", metavar="BASE", help="in the Markdown, link pictures as BASE/<path>.png "
+                                                       "(default: relative to FILE)")
+    p.add_argument("--json", action="store_true", help="the report as one JSON object on stdout")
+    add_options(p, ("read",), exclude=("skeleton",))
+    add_options(p, names=("view", "backend"))
+
+
+def _cmd_diff(args) -> int:
+    from .diff.command import run_diff  # the diff shell: kaihara_kf/diff/command.py
+
+    return run_diff(args)
+
+
 # --- entry point --------------------------------------------------------------
 
-_COMMANDS = ("select", "positions", "features", "render", "thumbnail", "demo", "archive", "serve", "inspect")
+_COMMANDS = ("select", "positions", "features", "render", "thumbnail", "demo", "archive", "serve", "inspect",
+             "diff")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -34,6 +34,7 @@ __all__ = [
     "FPS_RANGE", "WIDTH_RANGE", "COUNT_RANGE", "METRES_PER_UNIT_RANGE",
     "MAX_ADAPTIVE_COUNT", "MAX_REQUEST_COUNT",
     "ARCHIVE_TIMEOUT_S", "ARCHIVE_MAX_BYTES", "ARCHIVE_MAX_FRAMES", "SETTINGS_FILE", "SETTINGS_GROUPS",
+    "DIFF_TOLERANCE_M",
     "SERVICE_MAX_UPLOAD_BYTES", "SERVICE_MAX_FRAMES", "SERVICE_TIMEOUT_S", "SERVICE_GRACE_S",
     "SHELLS", "Option", "OPTIONS", "option", "names", "check_option", "RequestOptions",
     "spelling", "describe",
@@ -128,6 +129,8 @@ SERVICE_MAX_UPLOAD_BYTES = 50 * 1024 * 1024
 SERVICE_MAX_FRAMES = 100_000
 SERVICE_TIMEOUT_S = 120.0
 SERVICE_GRACE_S = 30.0
+#: ``diff``: the largest deviation that is still the same motion (metres).
+DIFF_TOLERANCE_M = 0.01
 #: The archive's per-folder settings file, and the option groups it may set.
 SETTINGS_FILE = "kaihara.toml"
 SETTINGS_GROUPS: tuple[str, ...] = ("read", "select")
@@ -175,7 +178,7 @@ class Option:
     name : the Python keyword and service field (``delta``); the CLI flag is :attr:`flag`.
     kind : 'int' | 'float' | 'str' | 'choice' | 'unit' | 'path'
     group : 'read' | 'select' | 'render' — which stage takes it — or 'run' (how an
-        archive run goes: workers, limits).
+        archive run goes: workers, limits), or 'diff' (how two versions are compared).
     help : one line; ``{default}`` in it is filled from ``default`` (``{default:g}``
         and the like work), so help never restates a constant.
     choices : allowed values for 'choice' (a callable returning them, for lazy tables).
@@ -247,6 +250,11 @@ OPTIONS: tuple[Option, ...] = (
            minimum=1e-6, default=ARCHIVE_MAX_BYTES / (1024 * 1024), shells=_CLI_ONLY),
     Option("max_frames", "int", "run", "most frames a clip may have, checked while reading (default {default:,})",
            "N", minimum=1, default=ARCHIVE_MAX_FRAMES, shells=_CLI_ONLY),
+    # How `diff` compares two versions of a motion.
+    Option("tolerance", "float", "diff", "largest joint deviation, in metres, that is still the same motion "
+           "(default {default:g})", "M", minimum=1e-6, maximum=100.0, default=DIFF_TOLERANCE_M, shells=("cli",)),
+    Option("base", "str", "diff", "compare each clip with its version in this folder or git revision "
+           "(git cat-file: no network)", "DIR|REV", shells=("cli",)),
 )
 
 _BY_NAME = {o.name: o for o in OPTIONS}

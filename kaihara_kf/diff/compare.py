@@ -250,7 +250,9 @@ def _reasons(pose_max, ranges, placement: PlacementChange, skeleton: SkeletonCha
 
 def compare(old: Version, new: Version, *, tolerance: float = DEFAULT_TOLERANCE_M) -> MotionDiff:
     """Compare two versions of a motion (see the module docstring for what is measured)."""
-    tol = float(tolerance)
+    from ..options import check_option
+
+    tol = float(check_option("tolerance", tolerance))  # the option table's range, for library callers too
     tl = line_up(old.poses.positions, old.poses.landmarks, old.fps,
                  new.poses.positions, new.poses.landmarks, new.fps)
     old_pos, new_pos = resample(old.poses.positions, tl.old_frames), resample(new.poses.positions, tl.new_frames)

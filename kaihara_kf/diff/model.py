@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model import Clip, Poses
+from ..options import DIFF_TOLERANCE_M
 
 __all__ = [
     "Version", "Timeline", "Correspondence", "BodyFrames",
@@ -21,8 +22,8 @@ __all__ = [
     "MotionDiff", "PARTS", "DEFAULT_TOLERANCE_M",
 ]
 
-#: Largest deviation that still counts as the same motion (metres).
-DEFAULT_TOLERANCE_M = 0.01
+#: Largest deviation that still counts as the same motion (metres): the option table's default.
+DEFAULT_TOLERANCE_M = DIFF_TOLERANCE_M
 
 #: Body parts, in the order reports list them.
 PARTS: tuple[str, ...] = ("torso", "head", "left arm", "right arm", "left leg", "right leg")

@@ -4,8 +4,9 @@ A sheet in the usual style (:mod:`kaihara_kf.render`): a header (what was compar
 the verdict, a colour key), a row of tiles, a plot. The tiles are the moments where
 the pose changed most — each changed range's peak — then NEW's logical keyframes
 inside the changed ranges (at most :data:`MAX_TILES`; a clip that did not change
-shows its keyframes). Each tile is one camera (the project's automatic view of NEW,
-one scale for the sheet, framed to hold both versions) and three layers:
+shows its keyframes). Each tile is one camera (the project's automatic view of NEW —
+turned about the vertical when another side shows the changed limbs' movement clearly
+better — one scale for the sheet, framed to hold both versions) and three layers:
 
 1. a glow in :data:`MARK_RGB` around NEW's limbs of every body part whose deviation
    at that moment is over the tolerance — the changed limbs marked — over the tile and
@@ -130,6 +131,37 @@ def _rigid(result: MotionDiff):
     return lambda pos: turn(pos, np.full(pos.shape[0], phi)) + shift
 
 
+def _facing_the_change(result: MotionDiff, rows, new_pos: np.ndarray, old_pos: np.ndarray, v):
+    """The automatic view, turned about the vertical (by 90°, 180° or 270°) when that shows the change
+    clearly better: a change toward or away from the camera, or behind the body, shows nothing.
+
+    Score of a view: how far the changed points move across the image (their displacement less
+    its part along the view), at 70 % for points on the body's far side; the automatic view
+    keeps its place unless another scores a quarter more.
+    """
+    from ..render.camera import View
+
+    dev = result.pose_deviation
+    if not dev.size or not len(rows):
+        return v
+    over = dev[rows] > result.tolerance_m  # (T, M)
+    if not over.any():
+        return v
+    root = new_pos[:, [int(result.new.poses.landmarks["root"])]]
+    moved = (new_pos[:, result.match.new] - old_pos[:, result.match.old])[over]
+    where = (new_pos[:, result.match.new] - root)[over]
+
+    def score(view):
+        depth = moved @ view.back
+        across = np.sqrt(np.maximum((moved * moved).sum(-1) - depth * depth, 0.0))
+        return float((across * np.where(where @ view.back >= 0, 1.0, 0.7)).sum())
+
+    turned = [View(v.mode, (v.azimuth + a) % 360.0, v.elevation, v.reason + f"; turned {a:g}° to face the change")
+              for a in (180.0, 90.0, 270.0)]
+    best = max(turned, key=score)
+    return best if score(best) > 1.25 * score(v) else v
+
+
 def _bodies(result: MotionDiff, scene):
     from ..render.figures import build_body
 
@@ -168,6 +200,8 @@ def _plans(result: MotionDiff, rows, scene, view):
     grounds = grounds[np.clip(tl.frames[rows], 0, len(grounds) - 1)]
     v = choose_view(np_.positions, root=int(np_.landmarks["root"]), landmarks=np_.landmarks, sides=new_body.sides,
                     size=new_body.size, view=view, elevation=scene.camera.elevation)
+    if v.mode == "auto":
+        v = _facing_the_change(result, rows, new_pos, old_pos, v)
     extents = []
     for nf, of, g in zip(new_figs, old_figs, grounds):  # per tile: both figures and NEW's shadow inside
         (cn, rn), (co, ro) = nf.extent_points(), of.extent_points()

@@ -218,10 +218,13 @@ def _details(r: MotionDiff) -> list[str]:
            + (f", OLD {t.offset_s:+.3f} s" if t.offset_s else ""),
            f"- points matched by {sk.matched_by}: {sk.matched}"]
     fit = pl.fit
-    out.append(f"- placement: up to {_cm(pl.max_m)} (root {_cm(pl.root_max_m)}, facing {pl.facing_max_deg:.1f}°); "
-               f"best turn {fit.yaw_deg:+.2f}° and shift "
-               f"({', '.join(f'{v:.3f}' for v in fit.translation_m)}) m leave {_cm(fit.residual_m)}; "
-               f"scaled ×{fit.scale:.4f} {_cm(fit.scaled_residual_m)}")
+    if pl.max_m <= r.tolerance_m:
+        out.append(f"- placement: unchanged (root within {_cm(pl.root_max_m)}, facing {pl.facing_max_deg:.1f}°)")
+    else:
+        out.append(f"- placement: up to {_cm(pl.max_m)} (root {_cm(pl.root_max_m)}, facing "
+                   f"{pl.facing_max_deg:.1f}°); the best turn {fit.yaw_deg:+.2f}° and shift "
+                   f"({', '.join(f'{v:.3f}' for v in fit.translation_m)}) m leave {_cm(fit.residual_m)}, "
+                   f"with the path scaled ×{fit.scale:.4f} {_cm(fit.scaled_residual_m)}")
     if sk.lengths:
         shown = ", ".join(f"{md_text(c.bone)} {c.old_m * 100:.1f} → {c.new_m * 100:.1f} cm"
                           for c in sk.lengths[:_MAX_NAMES])
