@@ -31,7 +31,8 @@ def keyframes(walk):
 @pytest.fixture(scope="module")
 def thigh(walk, tmp_path_factory):
     edit = add_to_channel("lfemur", 0, 20.0, range(100, 150))
-    return diff_files(walk, copy_clip(walk, tmp_path_factory.mktemp("thigh"), amc_text=edit_amc(walk.read_text(), edit)))
+    new = copy_clip(walk, tmp_path_factory.mktemp("thigh"), amc_text=edit_amc(walk.read_text(), edit))
+    return diff_files(walk, new)
 
 
 @pytest.fixture(scope="module")
@@ -114,11 +115,17 @@ def test_new_in_colour_over_the_grey_ghost_and_the_changed_leg_glows(thigh, keyf
     leg = [k for k, p in enumerate(thigh.match.part) if p == "left leg"]
     away = max(leg, key=lambda k: np.hypot(*(tile.new_px - tile.old_px[k]).T).min())
     assert np.hypot(*(tile.new_px - tile.old_px[away]).T).min() > 15
-    ghost_px = _near(img, tile.old_px[away], 1)
-    spread = ghost_px.max(-1) - ghost_px.min(-1)
-    assert (spread < 30).all(), ghost_px
+    around = _near(img, tile.old_px[away], 4)
+    neutral = (around.max(-1) - around.min(-1)) < 30
+    assert neutral.all(), around  # only greys (and white) there
     lightest = 255 - GHOST_ALPHA * (255 - max(GHOST_RGB)) * 0.5
-    assert 100 < ghost_px.mean() < lightest, ghost_px
+    ghost = neutral & (around.mean(-1) > 150) & (around.mean(-1) < lightest)
+    assert ghost.sum() >= 20, around
+    # OLD's changed bones are dashed over everything, in a dark grey: along OLD's thigh.
+    dash = np.array([int(c * 0.62) for c in GHOST_RGB])
+    hip, knee = tile.old_px[_joint(thigh, "lhipjoint")], tile.old_px[_joint(thigh, "lfemur")]
+    on_line = np.concatenate([_near(img, hip + u * (knee - hip), 1) for u in np.linspace(0.2, 0.8, 12)])
+    assert (np.abs(on_line - dash).sum(-1) < 30).sum() >= 6
     # The changed leg glows: the mark colour around NEW's left leg, nowhere near the right foot.
     crop = img[y0:y1, x0:x1]
     glow = np.array([255 + MARK_ALPHA * (c - 255) for c in MARK_RGB])

@@ -13,7 +13,8 @@ better — one scale for the sheet, framed to hold both versions) and three laye
    NEW's floor shadow;
 2. OLD, rendered by the same renderer as its own figure set in :data:`GHOST_RGB`,
    composed at :data:`GHOST_ALPHA` — the ghost;
-3. NEW in its own colours, opaque, on top.
+3. NEW in its own colours, opaque, on top; over it, OLD's bones in the changed parts as
+   dashed lines, so a ghost limb hidden behind NEW still shows where it was.
 
 When the pose changed and the placement change is one turn and shift of the whole clip
 (the rigid fit leaves less than the tolerance), OLD is drawn turned and shifted onto NEW
@@ -244,29 +245,56 @@ def _glow(plan, segments_per_tile, origins, shape, radius_px: float) -> np.ndarr
     return out
 
 
-def _changed_segments(result: MotionDiff, plan, rows) -> tuple[list, list]:
-    """Per tile: NEW's body segments in the parts over the tolerance, and those parts, most moved first."""
-    new = result.new.poses
-    parts_new = np.array(body_parts(new.parents, new.landmarks, len(new.names)), dtype=object)
-    seg = plan.body.segments
-    seg_part = parts_new[seg[:, 1]].tolist() if len(seg) else []
+def _changed_parts(result: MotionDiff, rows) -> list[tuple]:
+    """Per tile: the body parts over the tolerance there, most moved first."""
     dev = result.pose_deviation
-    match_parts = np.array(result.match.part, dtype=object)
-    out_segs, out_parts = [], []
+    out = []
     for r in rows:  # per tile
         peak: dict = {}
         if dev.size:
-            for part, d in zip(match_parts.tolist(), dev[r].tolist()):
+            for part, d in zip(result.match.part, dev[r].tolist()):
                 if d > result.tolerance_m:
                     peak[part] = max(peak.get(part, 0.0), d)
-        keep = np.array([p in peak for p in seg_part], dtype=bool)
-        out_segs.append(seg[keep] if len(seg) else seg)
-        out_parts.append(tuple(sorted(peak, key=lambda p: -peak[p])))
-    return out_segs, out_parts
+        out.append(tuple(sorted(peak, key=lambda p: -peak[p])))
+    return out
+
+
+def _segments_in(version, plan, parts_per_tile) -> list[np.ndarray]:
+    """Per tile: the drawn bones of ``version`` (``plan.body.segments``) in that tile's changed parts."""
+    p = version.poses
+    part_of = body_parts(p.parents, p.landmarks, len(p.names))
+    seg = plan.body.segments
+    seg_part = [part_of[int(c)] for c in seg[:, 1]] if len(seg) else []
+    return [seg[np.array([q in parts for q in seg_part], dtype=bool)] if len(seg) else seg for parts in parts_per_tile]
+
+
+def _ghost_lines(rgb: np.ndarray, plan, segments, origins) -> np.ndarray:
+    """OLD's changed bones as dashed lines over everything: where the ghost is hidden behind NEW,
+    its changed limbs still show."""
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(rgb, "RGB")
+    draw = ImageDraw.Draw(img)
+    cam = plan.camera
+    colour = tuple(int(c * 0.62) for c in GHOST_RGB)
+    for t, segs in enumerate(segments):  # per tile: a dozen bones at most
+        if not len(segs):
+            continue
+        ox, oy = origins[t].tolist()
+        pts = cam.project(plan.figures[t].points, t) + np.array([ox, oy])
+        for a, b in segs.tolist():
+            (x0, y0), (x1, y1) = pts[a], pts[b]
+            n = max(1, int(np.hypot(x1 - x0, y1 - y0) // 7))
+            for k in range(n):  # 4 px on, 3 px off
+                u0, u1 = k / n, min((k + 4 / 7) / n, 1.0)
+                draw.line([(x0 + (x1 - x0) * u0, y0 + (y1 - y0) * u0), (x0 + (x1 - x0) * u1, y0 + (y1 - y0) * u1)],
+                          fill=colour, width=2)
+    return np.asarray(img)
 
 
 def _layers(result: MotionDiff, new_plan, old_plan, rows, scene, renderer):
-    """Render both figure sets; stack the glow, the ghost and NEW over the tile and NEW's floor."""
+    """Render both figure sets; stack the glow, the ghost and NEW over the tile and NEW's floor,
+    then OLD's changed bones dashed on top."""
     from ..render.atlas import RenderedTiles, render_tiles
     from ..render.compose import compose_tiles
 
@@ -274,15 +302,18 @@ def _layers(result: MotionDiff, new_plan, old_plan, rows, scene, renderer):
     old_r = render_tiles(old_plan, scene, renderer)
     empty = RenderedTiles(atlas=np.zeros_like(new_r.atlas), origins=new_r.origins, passes=0)
     rgb = compose_tiles(new_plan, empty, scene).rgb.astype(np.float32)  # tile and NEW's floor
-    segs, parts = _changed_segments(result, new_plan, rows)
+    parts = _changed_parts(result, rows)
     radius_px = 2.6 * new_plan.body.radius / new_plan.camera.metres_per_pixel + 1.5
-    glow = _glow(new_plan, segs, new_r.origins, new_r.atlas.shape[:2], radius_px) * np.float32(MARK_ALPHA)
+    glow = _glow(new_plan, _segments_in(result.new, new_plan, parts), new_r.origins, new_r.atlas.shape[:2],
+                 radius_px) * np.float32(MARK_ALPHA)
     rgb += glow[..., None] * (np.asarray(MARK_RGB, np.float32) - rgb)
     one = np.float32(1.0 / 255.0)
     for atlas, weight in ((old_r.atlas, np.float32(GHOST_ALPHA)), (new_r.atlas, np.float32(1.0))):
         src = atlas.astype(np.float32) * weight  # premultiplied "over"
         rgb = src[..., :3] + rgb * (1.0 - src[..., 3:4] * one)
-    return np.clip(rgb + np.float32(0.5), 0, 255).astype(np.uint8), new_r.origins, parts
+    rgb = np.clip(rgb + np.float32(0.5), 0, 255).astype(np.uint8)
+    rgb = _ghost_lines(rgb, old_plan, _segments_in(result.old, old_plan, parts), old_r.origins)
+    return rgb, new_r.origins, parts
 
 
 def render_diff(result: MotionDiff, *, keyframes=(), scene="default", view="auto", renderer=None,
