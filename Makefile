@@ -20,3 +20,4 @@ bench: setup
 	.venv/bin/python benchmarks/bench_render.py
 	.venv/bin/python benchmarks/bench_archive.py
 	.venv/bin/python benchmarks/bench_service.py
+	.venv/bin/python benchmarks/bench_diff.py

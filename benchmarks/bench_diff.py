@@ -1,6 +1,6 @@
 """Diff benchmark: ``kaihara-kf diff`` of two 2,000-frame clips against ``thumbnail`` of one of them.
 
-    python benchmarks/bench_diff.py [--repeat 5] [--frames 2000] [--cold 3]
+    python benchmarks/bench_diff.py [--repeat 5] [--frames 2000] [--cold 3] [--images docs/images]
 
 OLD is the first ``--frames`` frames of CMU 01_01 (forward jumps, 2,751 frames), NEW the
 same with two edits (the left thigh +20° over 100 frames, the right elbow −30° over 80),
@@ -15,6 +15,10 @@ both written as AMC beside a copy of 01.asf in a temporary folder. In one proces
 Medians and the ratio diff / thumbnail are printed (target < 2×), then the diff's steps
 timed alone, then ``--cold`` runs of both as fresh processes (import, OpenGL context and
 all). Figures vary with machine load: compare the ratios measured in one run.
+
+``--images DIR`` also writes the README's example: ``DIR/diff_02_01.png`` and
+``DIR/diff_02_01.md``, CMU 02_01 against itself with the left thigh turned +20° over
+frames 100-149 (the edit ``tests/test_diff.py`` checks).
 """
 
 from __future__ import annotations
@@ -145,11 +149,41 @@ def cold(old: Path, new: Path, out: Path, runs: int) -> dict:
     return times
 
 
+def example(folder: Path, images: Path) -> None:
+    """The README's example picture and Markdown (02_01, left thigh +20° over frames 100-149)."""
+    from kaihara_kf.cli import main as cli
+
+    here = folder / "example"
+    for side in ("old", "new"):
+        (here / side).mkdir(parents=True)
+        (here / side / "02.asf").write_bytes((CMU / "02.asf").read_bytes())
+    text = (CMU / "02_01.amc").read_text()
+    (here / "old" / "02_01.amc").write_text(text)
+    (here / "new" / "02_01.amc").write_text(_edited(text, [("lfemur", 0, 20.0, 100, 149)]))
+    cwd, stdout = os.getcwd(), sys.stdout
+    os.chdir(here)  # relative paths: the picture and the Markdown name old/ and new/, not this machine
+    sys.stdout = open(os.devnull, "w")
+    try:
+        code = cli(["diff", "old/02_01.amc", "new/02_01.amc", "-o", "out", "--markdown", "out/02_01.md"])
+    finally:
+        sys.stdout.close()
+        sys.stdout = stdout
+        os.chdir(cwd)
+    if code != 1:
+        raise SystemExit(f"the example diff exited {code}")
+    images.mkdir(parents=True, exist_ok=True)
+    (images / "diff_02_01.png").write_bytes((here / "out" / "02_01.png").read_bytes())
+    md = (here / "out" / "02_01.md").read_text().replace("](02_01.png)", "](diff_02_01.png)")
+    (images / "diff_02_01.md").write_text(md)
+    print(f"wrote {images / 'diff_02_01.png'} and {images / 'diff_02_01.md'}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--cold", type=int, default=3, help="fresh-process runs of each command (0: none)")
+    ap.add_argument("--images", type=Path, help="also write the README's example picture and Markdown here")
     args = ap.parse_args(argv)
     if not (CMU / "01_01.amc").is_file():
         print(f"needs {CMU / '01_01.amc'} (set KAIHARA_KF_SHARED)", file=sys.stderr)
@@ -175,6 +209,8 @@ def main(argv=None) -> int:
             print(f"fresh processes (import, OpenGL context and all), median of {args.cold}:")
             print(f"  kaihara-kf thumbnail                   {ct * 1000:8.1f} ms")
             print(f"  kaihara-kf diff                        {cd * 1000:8.1f} ms   {cd / ct:.2f} x thumbnail")
+        if args.images:
+            example(folder, args.images)
     return 0
 
 

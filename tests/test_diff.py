@@ -230,9 +230,9 @@ def test_imusim_16_15_bvh_is_the_amc_on_every_fourth_frame(cmu_dir, cmu_bvh_dir)
 @pytest.mark.parametrize("trial, scale", [("02_01", 1.0631), ("05_06", 1.0753)])
 def test_tmoco_bvh_conversions_are_retargets(cmu_dir, cmu_bvh_dir, trial, scale):
     """TMoCo's 02_01.bvh and 05_06.bvh are not re-exports of the AMC: they are retargets onto
-    subject 01's skeleton (its bone lengths), with the root path scaled exactly, five bones
-    written with zero length (thorax, head, wrists, toes) and the pose re-solved. The diff
-    says so instead of calling them the same motion."""
+    subject 01's skeleton (its bone lengths), with the root path scaled exactly, six body bones
+    written with zero length (thorax, head, both wrists, both toes) and the pose re-solved.
+    The diff says so instead of calling them the same motion."""
     result = diff_files(cmu_dir / f"{trial}.amc", cmu_bvh_dir / f"{trial}.bvh")
     assert result.match.method == "geometry"
     # Zero-length bones in the BVH leave OLD points without a place of their own in NEW.

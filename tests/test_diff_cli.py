@@ -136,3 +136,43 @@ def test_pictures_are_the_same_bytes_across_processes(walk, edited, tmp_path):
     assert outs[0] == outs[1]
     img = np.asarray(Image.open(io.BytesIO(outs[0])).convert("RGB"))
     assert img.std() > 10  # a picture, not a blank page
+
+
+def test_the_github_job_script_writes_the_comment(cmu_dir, tmp_path):
+    """The diff step of examples/ci/github-diff.yml, run as the runner would on a checkout."""
+    import os
+    import sys
+
+    import yaml
+
+    from conftest import REPO, cli_env
+
+    job = yaml.safe_load((REPO / "examples" / "ci" / "github-diff.yml").read_text())
+    steps = job["jobs"]["diff"]["steps"]
+    script = next(s for s in steps if s.get("id") == "diff")["run"]
+    repo = tmp_path / "repo"
+    (repo / "clips").mkdir(parents=True)
+    for name in ("02.asf", "02_01.amc"):
+        shutil.copyfile(cmu_dir / name, repo / "clips" / name)
+    _git(repo, "init", "-q")
+    _git(repo, "add", ".")
+    _git(repo, "commit", "-q", "-m", "base")
+    base = _git(repo, "rev-parse", "HEAD").strip()
+    walk = repo / "clips" / "02_01.amc"
+    walk.write_text(edit_amc(walk.read_text(), add_to_channel("ltibia", 0, 25.0, range(150, 200))))
+    shim = tmp_path / "bin" / "kaihara-kf"  # the installed command, as pip would make it
+    shim.parent.mkdir()
+    shim.write_text(f"#!/bin/sh\nexec {sys.executable} -m kaihara_kf \"$@\"\n")
+    shim.chmod(0o755)
+    env = cli_env({"BASE": base, "PR": "7", "HEAD_SHA": "f" * 40, "REPO": "owner/repo",
+                   "IMAGES_BRANCH": "motion-diff-images", "MARKER": job["env"]["MARKER"],
+                   "GITHUB_OUTPUT": tmp_path / "github_output",
+                   "PATH": f"{shim.parent}{os.pathsep}{os.environ['PATH']}"})
+    r = subprocess.run(["bash", "-e", "-c", script], cwd=repo, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "github_output").read_text() == "status=1\n"
+    comment = (repo / "comment.md").read_text()
+    assert comment.startswith(job["env"]["MARKER"] + "\n### What changed: 1 of 1 clip against ")
+    url = "https://github.com/owner/repo/raw/motion-diff-images/pr-7/" + "f" * 40 + "/clips/02_01.png"
+    assert f"![what changed in clips/02\\_01.amc]({url})" in comment
+    assert (repo / "motion-diff" / "clips" / "02_01.png").is_file()
