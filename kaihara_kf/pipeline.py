@@ -34,6 +34,7 @@ import numpy as np
 
 from .calibration import calibration_warning, detect_calibration_frames
 from .errors import NumericError
+from .events import detect_events
 from .features import compute_features
 from .io import ReadOptions, read_motion, read_motion_bytes
 from .io.fsutil import atomic_write_bytes, atomic_write_text
@@ -211,7 +212,7 @@ def analyze(clip: Clip, *, count: int | None = None, delta: float | None = None,
     with np.errstate(all="ignore"):
         selection = select_keyframes(
             features.values, count=count, delta=delta, gamma=gamma, fps=clip.fps, max_count=max_count,
-            method=method, positions=relative, ignore=ignore,
+            method=method, positions=relative, ignore=ignore, events=detect_events(poses, features),
         )
     check_selection(selection, poses.positions.shape[0], clip.source)
     return Analysis(clip=clip, poses=poses, features=features, selection=selection,

@@ -89,8 +89,9 @@ FILE_KINDS: dict[str, FileKind] = {
     "mapping": FileKind("mapping file", 1 << 20, option="mapping"),
     "scene": FileKind("scene file", 64 << 10, (".toml",), option="scene"),
     "settings": FileKind("settings file", 64 << 10, (".toml",)),
-    # For options to come: an access token, a page template given by path.
-    "token": FileKind("token file", 4 << 10),
+    # The service's `name: token` lines (serve --tokens): 1 MiB is some ten thousand clients.
+    "tokens": FileKind("tokens file", 1 << 20, option="tokens"),
+    # For options to come: a page template given by path.
     "template": FileKind("template file", 1 << 20),
 }
 
