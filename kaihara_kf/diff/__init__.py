@@ -12,7 +12,11 @@ The stages, each a pure function on frozen dataclasses (:mod:`kaihara_kf.diff.mo
 :mod:`~kaihara_kf.diff.align` (time, placement vs pose),
 :mod:`~kaihara_kf.diff.match` (which point is which, across renames and formats),
 :mod:`~kaihara_kf.diff.compare` (deviations, ranges, skeleton and timing changes).
-Reports and pictures are built on the result elsewhere in this package.
+On the result: :mod:`~kaihara_kf.diff.report` (JSON, Markdown),
+:mod:`~kaihara_kf.diff.picture` (the ghost sheet, with :mod:`~kaihara_kf.diff.page` and
+:mod:`~kaihara_kf.diff.plot`; needs the ``render`` extra), :mod:`~kaihara_kf.diff.batch`
+(many clips against a base folder or git revision) and :mod:`~kaihara_kf.diff.command`
+(the ``kaihara-kf diff`` shell).
 
 Importing this package loads numpy only.
 """

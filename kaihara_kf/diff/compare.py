@@ -233,6 +233,8 @@ def _reasons(pose_max, ranges, placement: PlacementChange, skeleton: SkeletonCha
     out = []
     if timing.compared_frames == 0:
         out.append("the versions share no moment to compare")
+    if skeleton.matched < 2:
+        out.append(f"the skeletons share {skeleton.matched} body point(s): nothing to compare the poses by")
     if pose_max > tol:
         out.append(f"pose changed by up to {pose_max * 100:.1f} cm in {len(ranges)} "
                    f"range{'s' if len(ranges) != 1 else ''}")
