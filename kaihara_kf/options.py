@@ -32,7 +32,7 @@ __all__ = [
     "UP_AXES", "LAYOUTS", "BACKENDS", "OFFERED_BACKENDS", "DEFAULT_BACKEND",
     "VIEW_PRESETS", "VIEW_PATTERN", "parse_view",
     "FPS_RANGE", "WIDTH_RANGE", "COUNT_RANGE", "METRES_PER_UNIT_RANGE",
-    "MAX_ADAPTIVE_COUNT", "MAX_REQUEST_COUNT",
+    "MAX_ADAPTIVE_COUNT", "MAX_REQUEST_COUNT", "MAX_GHOSTS",
     "ARCHIVE_TIMEOUT_S", "ARCHIVE_MAX_BYTES", "ARCHIVE_MAX_FRAMES", "SETTINGS_FILE", "SETTINGS_GROUPS",
     "DIFF_TOLERANCE_M",
     "SERVICE_MAX_UPLOAD_BYTES", "SERVICE_MAX_FRAMES", "SERVICE_TIMEOUT_S", "SERVICE_GRACE_S",
@@ -118,6 +118,8 @@ MAX_ADAPTIVE_COUNT = 24
 #: The most keyframes one *service request* may ask for: a sheet of more poses is unreadable
 #: and slow (the option's range allows more for the command line; the service narrows it).
 MAX_REQUEST_COUNT = 64
+#: Most ghosts (faded in-between poses) per tile or overlay gap.
+MAX_GHOSTS = 8
 
 #: An archive run's defaults: per-clip time limit, largest file read, longest clip.
 ARCHIVE_TIMEOUT_S = 600.0  # a long capture takes seconds, not minutes
@@ -176,7 +178,7 @@ class Option:
     """One user-facing option.
 
     name : the Python keyword and service field (``delta``); the CLI flag is :attr:`flag`.
-    kind : 'int' | 'float' | 'str' | 'choice' | 'unit' | 'path'
+    kind : 'int' | 'float' | 'str' | 'choice' | 'unit' | 'path' | 'bool'
     group : 'read' | 'select' | 'render' — which stage takes it — or 'run' (how an
         archive run goes: workers, limits), or 'diff' (how two versions are compared).
     help : one line; ``{default}`` in it is filled from ``default`` (``{default:g}``
@@ -250,6 +252,12 @@ OPTIONS: tuple[Option, ...] = (
            minimum=1e-6, default=ARCHIVE_MAX_BYTES / (1024 * 1024), shells=_CLI_ONLY),
     Option("max_frames", "int", "run", "most frames a clip may have, checked while reading (default {default:,})",
            "N", minimum=1, default=ARCHIVE_MAX_FRAMES, shells=_CLI_ONLY),
+    # Motion cues (kaihara_kf.render.cues): None takes the scene's [motion] table.
+    Option("trails", "bool", "render", "draw the paths of the hands and feet since the previous keyframe, and the "
+           "root's path on the floor (default: the scene's, which draws them in the overlay and card layouts)",
+           shells=("cli", "service")),
+    Option("ghosts", "int", "render", "faded in-between poses per tile, or per gap in the overlay (default: the "
+           "scene's, 0)", "N", minimum=0, maximum=MAX_GHOSTS, shells=("cli", "service")),
     # How `diff` compares two versions of a motion.
     Option("tolerance", "float", "diff", "largest joint deviation, in metres, that is still the same motion "
            "(default {default:g})", "M", minimum=1e-6, maximum=100.0, default=DIFF_TOLERANCE_M, shells=("cli",)),
@@ -310,6 +318,11 @@ def check_option(name: str, value, *, label: str | None = None):
     if opt.kind == "unit":
         parse_unit(value, name=label or name)
         return value
+    if opt.kind == "bool":
+        v = _BOOLS.get(str(value).strip().lower()) if not isinstance(value, bool) else value
+        if v is None:
+            raise err(f"expected true or false, got '{str(value)[:40]}'")
+        return v
     return str(value)
 
 
@@ -320,6 +333,9 @@ class _Raiser:
 
     def __call__(self, detail: str) -> UsageError:
         return UsageError(f"{self.label}: {detail}", option=self.option)
+
+
+_BOOLS = {"true": True, "1": True, "yes": True, "on": True, "false": False, "0": False, "no": False, "off": False}
 
 
 def _in_range(opt: Option, err: _Raiser, v):
@@ -360,6 +376,8 @@ class RequestOptions:
     layout: str | None = None
     view: str | None = None
     backend: str | None = None
+    trails: bool | None = None
+    ghosts: int | None = None
 
     @classmethod
     def checked(cls, values: dict | None = None, **more) -> "RequestOptions":

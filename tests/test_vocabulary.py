@@ -56,7 +56,8 @@ def test_request_options_check_and_group_their_values():
     assert (opts.fps, opts.count, opts.method) == (30.0, 5, "cover")
     assert opts.of("select") == {"method": "cover", "count": 5, "delta": None, "gamma": None}
     # Render options left unset take the table's defaults (what the render calls expect).
-    assert opts.of("render") == {"scene": "default", "layout": None, "view": "auto", "backend": None}
+    assert opts.of("render") == {"scene": "default", "layout": None, "view": "auto", "backend": None,
+                                 "trails": None, "ghosts": None}
     assert opts.to_dict() == {"fps": 30.0, "method": "cover", "count": 5}
     with pytest.raises(UsageError, match="unknown option"):
         RequestOptions.checked(colour="red")
