@@ -34,6 +34,7 @@ __all__ = [
     "FPS_RANGE", "WIDTH_RANGE", "COUNT_RANGE", "METRES_PER_UNIT_RANGE",
     "MAX_ADAPTIVE_COUNT", "MAX_REQUEST_COUNT", "MAX_GHOSTS",
     "ARCHIVE_TIMEOUT_S", "ARCHIVE_MAX_BYTES", "ARCHIVE_MAX_FRAMES", "SETTINGS_FILE", "SETTINGS_GROUPS",
+    "DIFF_TOLERANCE_M",
     "SERVICE_MAX_UPLOAD_BYTES", "SERVICE_MAX_FRAMES", "SERVICE_TIMEOUT_S", "SERVICE_GRACE_S",
     "SHELLS", "Option", "OPTIONS", "option", "names", "check_option", "RequestOptions",
     "spelling", "describe",
@@ -130,6 +131,8 @@ SERVICE_MAX_UPLOAD_BYTES = 50 * 1024 * 1024
 SERVICE_MAX_FRAMES = 100_000
 SERVICE_TIMEOUT_S = 120.0
 SERVICE_GRACE_S = 30.0
+#: ``diff``: the largest deviation that is still the same motion (metres).
+DIFF_TOLERANCE_M = 0.01
 #: The archive's per-folder settings file, and the option groups it may set.
 SETTINGS_FILE = "kaihara.toml"
 SETTINGS_GROUPS: tuple[str, ...] = ("read", "select")
@@ -177,7 +180,7 @@ class Option:
     name : the Python keyword and service field (``delta``); the CLI flag is :attr:`flag`.
     kind : 'int' | 'float' | 'str' | 'choice' | 'unit' | 'path' | 'bool'
     group : 'read' | 'select' | 'render' — which stage takes it — or 'run' (how an
-        archive run goes: workers, limits).
+        archive run goes: workers, limits), or 'diff' (how two versions are compared).
     help : one line; ``{default}`` in it is filled from ``default`` (``{default:g}``
         and the like work), so help never restates a constant.
     choices : allowed values for 'choice' (a callable returning them, for lazy tables).
@@ -255,6 +258,11 @@ OPTIONS: tuple[Option, ...] = (
            shells=("cli", "service")),
     Option("ghosts", "int", "render", "faded in-between poses per tile, or per gap in the overlay (default: the "
            "scene's, 0)", "N", minimum=0, maximum=MAX_GHOSTS, shells=("cli", "service")),
+    # How `diff` compares two versions of a motion.
+    Option("tolerance", "float", "diff", "largest joint deviation, in metres, that is still the same motion "
+           "(default {default:g})", "M", minimum=1e-6, maximum=100.0, default=DIFF_TOLERANCE_M, shells=("cli",)),
+    Option("base", "str", "diff", "compare each clip with its version in this folder or git revision "
+           "(git cat-file: no network)", "DIR|REV", shells=("cli",)),
 )
 
 _BY_NAME = {o.name: o for o in OPTIONS}
