@@ -444,10 +444,18 @@ def _interrupted(args, line: str) -> int:
     return stop.exit_code if stop is not None else 130
 
 
+#: Exit status of an internal error (a bug): 1, except for ``diff``, whose 1 means "different"
+#: (as ``diff``'s does): there a bug exits 70 (sysexits' EX_SOFTWARE), so CI tells them apart.
+INTERNAL_ERROR = 1
+INTERNAL_ERROR_DIFF = 70
+
+
 def main(argv=None) -> int:
     stop = _Stop()
+    command = None
     try:
         args = build_parser().parse_args(argv)
+        command = args.command
         if args.command == "serve":
             return int(_cmd_serve(args) or 0)
         with stop:
@@ -468,7 +476,7 @@ def main(argv=None) -> int:
             raise
         print(f"{PROG}: internal error: {type(exc).__name__}: {exc} "
               f"(set KAIHARA_KF_DEBUG=1 for the traceback and please report it)", file=sys.stderr)
-        return 1
+        return INTERNAL_ERROR_DIFF if command == "diff" else INTERNAL_ERROR
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -176,3 +176,19 @@ def test_the_github_job_script_writes_the_comment(cmu_dir, tmp_path):
     url = "https://github.com/owner/repo/raw/motion-diff-images/pr-7/" + "f" * 40 + "/clips/02_01.png"
     assert f"![what changed in clips/02\\_01.amc]({url})" in comment
     assert (repo / "motion-diff" / "clips" / "02_01.png").is_file()
+
+
+def test_a_bug_in_diff_exits_70_not_1(walk, monkeypatch, capsys):
+    """1 means "different" for diff, so an internal error must not look like it."""
+    from kaihara_kf import cli
+    from kaihara_kf.diff import command
+
+    def broken(args):
+        raise RuntimeError("simulated bug")
+
+    monkeypatch.setattr(command, "run_diff", broken)
+    assert cli.main(["diff", str(walk), str(walk)]) == 70
+    err = capsys.readouterr().err
+    assert err.startswith("kaihara-kf: internal error: RuntimeError: simulated bug") and "Traceback" not in err
+    monkeypatch.setattr(cli, "_cmd_select", broken)
+    assert cli.main(["select", str(walk)]) == 1  # the other commands keep 1
