@@ -1,0 +1,139 @@
+"""Query by example (kaihara_kf.content.search): ranking, tag filters, the saved index.
+
+CMU trials (``../shared/data/cmu/SOURCES.md``): 02_01 and 16_15 are walks, 09_06 and
+16_35 runs (16_35 "run/jog"), 13_39 a jump.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kaihara_kf.content import DIMENSIONS, content_report
+from kaihara_kf.content.search import (
+    build_index,
+    load_index,
+    manifest_stamp,
+    nearest_all,
+    rank,
+    save_index,
+    tag_mask,
+)
+from kaihara_kf.errors import UsageError
+from kaihara_kf.pipeline import analyze_file
+
+FIVE = ("02_01", "16_15", "09_06", "16_35", "13_39")
+
+
+@pytest.fixture(scope="module")
+def five(cmu_dir):
+    entries = []
+    for trial in FIVE:
+        analysis = analyze_file(cmu_dir / f"{trial}.amc", method="uniform")
+        entries.append({"source": f"subjects/{trial}.amc", "clip": trial, "content": content_report(analysis)})
+    return build_index(entries)
+
+
+def _order(index, trial, **kw):
+    return [hit.name for hit in rank(index, index.find(trial), limit=None, **kw)]
+
+
+def test_a_walk_ranks_another_walk_above_the_runs_and_the_jump(five):
+    order = _order(five, "02_01")
+    assert "02_01" not in order and len(order) == 4
+    assert order[0] == "16_15", order
+    order = _order(five, "16_15")
+    assert order[0] == "02_01", order
+
+
+def test_a_run_ranks_another_run_above_the_walks(five):
+    for run, other in (("09_06", "16_35"), ("16_35", "09_06")):
+        order = _order(five, run)
+        assert run not in order
+        assert order.index(other) < min(order.index("02_01"), order.index("16_15")), (run, order)
+
+
+def test_tags_filter_and_listing(five):
+    flying = _order(five, "02_01", tags=["flight"])
+    assert set(flying) == {"09_06", "16_35", "13_39"}
+    assert _order(five, "09_06", tags=["flight", "travels"]) == ["16_35"]
+    listed = [h.name for h in rank(five, None, tags=["in_place"], limit=None)]
+    assert listed == ["13_39"]
+    hit = rank(five, five.find("02_01"), limit=1)[0]
+    d = hit.to_dict()
+    assert d["rank"] == 1 and d["source"] == "subjects/16_15.amc" and "steps" in d["tags"] and d["steps"] >= 4
+    with pytest.raises(UsageError) as err:
+        tag_mask(["flying"])
+    assert err.value.option == "tag" and "flight" in str(err.value) and "--" not in str(err.value)
+
+
+def test_find_by_path_stem_or_unique_name(five):
+    assert five.find("subjects/16_15.amc") == five.find("subjects/16_15") == five.find("./16_15")
+    with pytest.raises(UsageError) as err:
+        five.find("99_99")
+    assert err.value.option == "like" and "--" not in str(err.value)
+    twice = build_index([{"source": f"{d}/02_01.amc", "clip": "02_01",
+                          "content": {"descriptor": [0.0] * DIMENSIONS, "tags": []}} for d in ("a", "b")])
+    with pytest.raises(UsageError, match="names 2 clips") as err:
+        twice.find("02_01")
+    assert err.value.option == "like"
+    assert twice.find("b/02_01") == 1
+
+
+def test_entries_without_a_descriptor_are_left_out():
+    entries = [{"source": "a.amc", "clip": "a", "content": {"descriptor": [0.1] * DIMENSIONS, "tags": ["still"]}},
+               {"source": "old.amc", "clip": "old"},  # an archive of the previous version
+               {"source": "bad.amc", "clip": "bad", "content": {"descriptor": [0.1] * 3}}]
+    index = build_index(entries)
+    assert index.keys == ("a.amc",) and index.tag_names(0) == ["still"]
+    assert rank(index, 0) == []
+
+
+def _synthetic(n, seed=0):
+    rng = np.random.default_rng(seed)
+    vecs = rng.random((n, DIMENSIONS), dtype=np.float32)
+    tags = rng.integers(0, 2, size=(n, 3)).astype(bool)
+    names = ["flight", "turns", "still"]
+    return build_index([{"source": f"c{i:05d}.amc", "clip": f"c{i:05d}",
+                         "content": {"descriptor": vecs[i].tolist(), "tags": [t for t, on in zip(names, tags[i]) if on]}}
+                        for i in range(n)]), vecs, tags
+
+
+def test_ranking_equals_brute_force_and_nearest_all_agrees():
+    index, vecs, tags = _synthetic(700)
+    q = 123
+    brute = np.linalg.norm(vecs - vecs[q], axis=1)
+    brute[q] = np.inf
+    hits = rank(index, q, limit=25)
+    assert [h.index for h in hits] == list(np.argsort(brute, kind="stable")[:25])
+    np.testing.assert_allclose([h.distance for h in hits], np.sort(brute)[:25], rtol=1e-4, atol=1e-5)
+    with_flight = np.where(tags[:, 0], brute, np.inf)
+    assert [h.index for h in rank(index, q, tags=["flight"], limit=10)] == list(np.argsort(with_flight,
+                                                                                          kind="stable")[:10])
+    ids, dists = nearest_all(index, k=5, block=64)  # blocks smaller than N: the seams are checked
+    for row in (0, 63, 64, 123, 699):
+        assert list(ids[row]) == [h.index for h in rank(index, row, limit=5)], row
+        assert row not in ids[row] and np.all(np.diff(dists[row]) >= 0)
+
+
+def test_nearest_all_with_fewer_clips_than_k():
+    index, _, _ = _synthetic(3)
+    ids, dists = nearest_all(index, k=5)
+    assert ids.shape == (3, 5) and (ids[:, 2:] == -1).all() and np.isinf(dists[:, 2:]).all()
+    assert set(ids[0, :2]) == {1, 2}
+
+
+def test_saved_index_round_trips_and_knows_when_it_is_stale(tmp_path):
+    index, _, _ = _synthetic(50)
+    manifest = tmp_path / "manifest.jsonl"
+    manifest.write_text("{}\n")
+    path = tmp_path / "search-index.npz"
+    save_index(path, index, manifest_stamp(manifest))
+    again = load_index(path, manifest_stamp(manifest))
+    assert again is not None and again.keys == index.keys
+    np.testing.assert_array_equal(again.vectors, index.vectors)
+    np.testing.assert_array_equal(again.tags, index.tags)
+    manifest.write_text("{}\n{}\n")
+    assert load_index(path, manifest_stamp(manifest)) is None
+    path.write_bytes(b"not an npz")
+    assert load_index(path) is None
