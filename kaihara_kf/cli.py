@@ -387,9 +387,24 @@ def _cmd_inspect(args) -> int:
     return 0
 
 
+# --- search (kaihara_kf.content.command) -----------------------------------------
+
+def _add_search(sub) -> None:
+    from .content.command import add_search
+
+    add_search(sub)
+
+
+def _cmd_search(args) -> int:
+    from .content.command import run_search
+
+    return run_search(args)
+
+
 # --- entry point --------------------------------------------------------------
 
-_COMMANDS = ("select", "positions", "features", "render", "thumbnail", "demo", "archive", "serve", "inspect")
+_COMMANDS = ("select", "positions", "features", "render", "thumbnail", "demo", "archive", "serve", "inspect",
+             "search")
 
 
 def build_parser() -> argparse.ArgumentParser:
