@@ -137,3 +137,35 @@ def test_saved_index_round_trips_and_knows_when_it_is_stale(tmp_path):
     assert load_index(path, manifest_stamp(manifest)) is None
     path.write_bytes(b"not an npz")
     assert load_index(path) is None
+
+
+def test_search_command_on_an_archive_folder(tmp_path, five):
+    """``kaihara-kf search``: JSON and text output, the saved index, one-line errors (exit 2)."""
+    import json
+
+    from conftest import run_cli
+    from kaihara_kf.content.search import INDEX_FILE
+
+    lines = [{"source": key, "clip": name, "status": "ok",
+              "content": {"descriptor": five.vectors[i].tolist(), "tags": five.tag_names(i), **five.measure(i)}}
+             for i, (key, name) in enumerate(zip(five.keys, five.names))]
+    lines.append({"source": "subjects/broken.amc", "status": "failed", "error": "broken.amc:3: bad"})
+    (tmp_path / "manifest.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines) + '{"torn')
+    proc = run_cli("search", str(tmp_path), "--like", "02_01", "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["like"]["source"] == "subjects/02_01.amc" and result["searched"] == 5
+    assert [r["clip"] for r in result["results"]][0] == "16_15" and len(result["results"]) == 4
+    assert (tmp_path / INDEX_FILE).is_file()  # saved for the next search
+    proc = run_cli("search", str(tmp_path), "--like", "subjects/09_06.amc", "--tag", "flight", "--tag", "travels")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout.splitlines()
+    assert out[0].startswith("clips like subjects/09_06.amc (flight steps travels")
+    assert len(out) == 2 and "subjects/16_35.amc" in out[1]
+    for args, words in ((("--like", "02_01", "--tag", "flying"), "unknown tag 'flying'"),
+                        (("--like", "nothing"), "no clip 'nothing'")):
+        proc = run_cli("search", str(tmp_path), *args)
+        assert proc.returncode == 2 and proc.stdout == "", (args, proc.stdout)
+        assert len(proc.stderr.splitlines()) == 1 and words in proc.stderr, proc.stderr
+    proc = run_cli("search", str(tmp_path / "nowhere"), "--like", "02_01")
+    assert proc.returncode == 2 and "no manifest.jsonl" in proc.stderr

@@ -25,7 +25,7 @@ def open_archive_index(out):
     out = Path(out)
     manifest = out / MANIFEST
     if not manifest.is_file():
-        raise UsageError(f"{out}: no {MANIFEST}: give the output folder of an archive run", option="out")
+        raise UsageError(f"{out}: no {MANIFEST}: give the output folder of an archive run")
     stamp = manifest_stamp(manifest)
     index = load_index(out / INDEX_FILE, stamp)
     if index is None:
