@@ -146,6 +146,7 @@ def test_hash_covers_motion_skeleton_options_and_version(monkeypatch):
     import kaihara_kf
 
     monkeypatch.setattr(kaihara_kf, "__version__", "99.0")
+    monkeypatch.setattr(archive.runner, "__version__", "99.0")  # as another release would have it
     assert h != archive.clip_hash(b"motion", b"skel", archive.options_key(load_scene("thumbnail"), None))
 
 
@@ -534,10 +535,12 @@ def test_gallery_extras_are_written_with_the_clip(tmp_path, cmu_dir, monkeypatch
     from kaihara_kf.archive import runner
     from kaihara_kf.render.scenes import load_scene
 
+    from kaihara_kf.render.preview import ClipExtras
+
     fake = types.ModuleType("kaihara_kf.render.preview")
     fake.EXTRA_OUTPUTS = {"card.png": "card", "preview.webp": "preview"}
-    fake.clip_extras = lambda analysis, *, renderer, scene: {
-        "card.png": b"card %d" % analysis.clip.n_frames, "preview.webp": b"webp"}
+    fake.clip_extras = lambda analysis, *, renderer, scene: ClipExtras(
+        files={"card.png": b"card %d" % analysis.clip.n_frames, "preview.webp": b"webp"}, card_frames=(3, 1, 2))
     monkeypatch.setitem(sys.modules, "kaihara_kf.render.preview", fake)
     import kaihara_kf
     import kaihara_kf.render
@@ -557,6 +560,7 @@ def test_gallery_extras_are_written_with_the_clip(tmp_path, cmu_dir, monkeypatch
     rec = runner._store(clip, res, src, out, 600.0)
     assert rec.outputs["card"] == "subjects/09/09_06.card.png" and rec.outputs["preview"].endswith(".preview.webp")
     assert (out / rec.outputs["card"]).read_bytes() == b"card %d" % rec.frames
+    assert json.loads((out / rec.outputs["json"]).read_text())["card"] == {"frames": [3, 1, 2]}  # as given
     assert (out / rec.outputs["json"]).is_file() and not list(out.rglob("*.part"))
 
 
@@ -589,4 +593,5 @@ def test_demo_runs_in_process_without_dask(tmp_path):
     remote = code.replace(f"['demo', '-o', {str(tmp_path / 'demo')!r}]",
                           f"['archive', {str(src)!r}, {str(tmp_path / 'out')!r}, '--scheduler', 'tcp://127.0.0.1:9']")
     blocked = subprocess.run([PY, "-c", remote], env=cli_env(), capture_output=True, text=True, timeout=60)
-    assert blocked.returncode == 2 and "--scheduler needs Dask" in blocked.stderr, blocked.stderr
+    assert blocked.returncode == 2 and "Dask is not installed" in blocked.stderr, blocked.stderr
+    assert blocked.stderr.rstrip().endswith("leave the scheduler out (--scheduler)"), blocked.stderr

@@ -10,7 +10,8 @@ from kaihara_kf.errors import UsageError
 from kaihara_kf.render.figures import build_body
 from kaihara_kf.pipeline import sheet_input
 from kaihara_kf.render.scenes import Scene
-from kaihara_kf.render.sheet import _anchor, local_ground, plan_tiles
+from kaihara_kf.render.floor import local_ground
+from kaihara_kf.render.plan import _anchor, plan_tiles
 
 CLIPS = ("02_01", "13_39", "05_06")
 
@@ -35,8 +36,9 @@ def test_parse_view():
     assert parse_view("90,15") == ("fixed", 90.0, 15.0)
     assert parse_view("-45.5,0") == ("fixed", -45.5, 0.0)
     for bad in ("diagonal", "90", "1,2,3", "a,b", "10,95", "nan,10"):
-        with pytest.raises(UsageError, match="--view"):
+        with pytest.raises(UsageError, match="^view: ") as info:
             parse_view(bad)
+        assert info.value.option == "view"
 
 
 def test_walk_travel_runs_across_the_image_left_to_right(analyses):
@@ -137,7 +139,8 @@ def test_every_joint_inside_every_tile_with_one_scale(analyses, clip, view):
     a = analyses[clip]
     inp = sheet_input(a)
     frames = np.concatenate([inp.keyframes, inp.uniform])
-    body, v, figs, grounds, cam = plan_tiles(inp, Scene(), frames, view)
+    plan = plan_tiles(inp, Scene(), frames, view)
+    body, v, figs, grounds, cam = plan.body, plan.view, plan.figures, plan.grounds, plan.camera
     assert v.mode == ("fixed" if "," in view else view)
     W, H = cam.width, cam.height
     r_px = body.joint_radius / cam.metres_per_pixel
