@@ -34,8 +34,25 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 
 
+def _content(i: int) -> dict:
+    """Synthetic content tags, measures and descriptor for clip ``i`` (deterministic); none for a tree
+    from before content tags (its gallery would ignore them)."""
+    import random
+
+    try:
+        from kaihara_kf.content import CONTENT_FORMAT, DIMENSIONS, MEASURES, TAG_NAMES
+    except ImportError:
+        return {}
+
+    rng = random.Random(i)
+    out = {"tags": [t for t in TAG_NAMES if rng.random() < 0.25]}
+    out.update({m: (rng.randrange(20) if m in ("steps", "flights") else round(rng.random() * 10, 3)) for m in MEASURES})
+    out.update(descriptor=[round(rng.random() * 0.45, 5) for _ in range(DIMENSIONS)], format=CONTENT_FORMAT)
+    return out
+
+
 def synthetic(n: int) -> list[dict]:
-    """``n`` manifest records as the archive writes them; every 50th clip failed."""
+    """``n`` manifest records as the archive writes them, content tags included; every 50th clip failed."""
     recs = []
     for i in range(n):
         stem = f"subject{i % 7:02d}/clip-{i:05d}"
@@ -48,7 +65,7 @@ def synthetic(n: int) -> list[dict]:
                      "fps": 120.0, "duration_s": frames / 120.0, "keyframes": list(range(0, frames, 40)),
                      "hash": f"{i:064x}", "warnings": [],
                      "outputs": {"sheet": f"{stem}.png", "json": f"{stem}.json", "card": f"{stem}.card.png",
-                                 "preview": f"{stem}.preview.webp"}})
+                                 "preview": f"{stem}.preview.webp"}, "content": _content(i)})
     return recs
 
 

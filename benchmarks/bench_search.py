@@ -15,7 +15,9 @@ figures, each against a baseline measured in the same run:
   parsing ``manifest.jsonl`` (what happens once after each archive run);
 * command — ``kaihara-kf search OUT --like CLIP --json`` end to end in a fresh
   process, against ``python -c "import kaihara_kf"`` (the interpreter and package start);
-* gallery — every clip's five nearest (the clip pages), for ``--gallery`` clips.
+* gallery — every clip's five nearest (the clip pages), for ``--gallery`` clips, against one
+  ``rank()`` per clip; and a rerun updated from the last answer (one clip changed, none)
+  against all pairs again.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from kaihara_kf.content import DIMENSIONS, MEASURES, TAG_NAMES  # noqa: E402
+from kaihara_kf.content import CONTENT_FORMAT, DIMENSIONS, MEASURES, TAG_NAMES  # noqa: E402
 from kaihara_kf.content.descriptor import BLOCK_WEIGHTS, PAIRS  # noqa: E402
 from kaihara_kf.content.search import (  # noqa: E402
     INDEX_FILE,
@@ -75,7 +77,7 @@ def write_manifest(path: Path, vectors: np.ndarray, rng: np.random.Generator) ->
         for i in range(n):
             content = {"tags": [t for t, on in zip(TAG_NAMES, tag_bits[i]) if on],
                        **{m: round(float(rng.random() * 10), 3) for m in MEASURES},
-                       "descriptor": [round(float(v), 5) for v in vectors[i]]}
+                       "descriptor": [round(float(v), 5) for v in vectors[i]], "format": CONTENT_FORMAT}
             record = {"source": sources[i], "skeleton": None, "hash": f"{i:064x}", "status": "ok", "error": None,
                       "clip": f"{i:06d}", "frames": 480, "fps": 120.0, "duration_s": 4.0,
                       "keyframes": list(range(0, 480, 40)), "outputs": {"sheet": f"{sources[i]}.png"},
@@ -173,16 +175,30 @@ def main() -> None:
         print(f"command, first search after an archive run (no saved index): {cold_s * 1e3:6.0f} ms")
 
     m = min(args.gallery, n)
-    small = build_index({"source": f"c{i}", "content": {"descriptor": vectors[i].tolist()}} for i in range(m))
+    small = build_index({"source": f"c{i}", "content": {"descriptor": vectors[i].tolist(), "tags": [],
+                                                         "format": CONTENT_FORMAT}} for i in range(m))
     t0 = time.perf_counter()
-    nearest_all(small, k=5)
+    ids, dists = nearest_all(small, k=5)
     all_s = time.perf_counter() - t0
+    previous = (small.keys, small.vectors, ids, dists)
+    changed = small.vectors.copy()
+    changed[m // 2] = synthetic_descriptors(1, rng)[0]  # one clip re-rendered with other content
+    later = type(small)(keys=small.keys, names=small.names, vectors=changed, tags=small.tags,
+                        measures=small.measures)
+    t0 = time.perf_counter()
+    nearest_all(later, k=5, previous=previous)
+    update_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    nearest_all(small, k=5, previous=previous)
+    same_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     for i in range(min(200, m)):
         rank(small, i, limit=5)
     per_query = (time.perf_counter() - t0) / min(200, m)
     print(f"gallery: five nearest of each of {m} clips {all_s:6.2f} s ({all_s / m * 1e6:.0f} us per clip)"
           f"   vs one rank() per clip {per_query * m:6.2f} s ({per_query * m / all_s:.1f}x)")
+    print(f"gallery rerun: one clip changed {update_s:6.2f} s, none {same_s:6.2f} s (updated from the last "
+          f"answer)   vs all pairs again {all_s:6.2f} s ({all_s / update_s:.0f}x, {all_s / same_s:.0f}x)")
 
 
 if __name__ == "__main__":

@@ -356,15 +356,25 @@ def _cmd_inspect(args) -> int:
 # --- search (kaihara_kf.content.command) -----------------------------------------
 
 def _add_search(sub) -> None:
-    from .content.command import add_search
+    from .options import option  # --like and --tag: the table's search options
 
-    add_search(sub)
+    p = sub.add_parser("search", help="rank an archive's clips by similarity to one of them, filtered by tags",
+                       description="Rank the clips of an archive run's output folder by how alike their motion "
+                                   "is to one clip's (the clip itself left out), keeping only clips with every "
+                                   "--tag given. Without --like: list the clips with the tags.")
+    p.add_argument("out", metavar="OUT", help="the output folder of an archive run (holds manifest.jsonl)")
+    like, tag = option("like"), option("tag")
+    p.add_argument(like.flag, dest="like", metavar=like.metavar, help=like.help_text())
+    p.add_argument(tag.flag, dest="tag", action="append", default=[], metavar="|".join(tag.allowed()),
+                   type=lambda text: check_option("tag", text.replace("-", "_")), help=tag.help_text())
+    p.add_argument("--limit", type=_positive_int, default=10, metavar="N", help="at most N clips (default 10)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
 
 def _cmd_search(args) -> int:
     from .content.command import run_search
 
-    return run_search(args)
+    return run_search(args.out, like=args.like, tags=args.tag, limit=args.limit, as_json=args.json)
 
 
 # --- entry point --------------------------------------------------------------

@@ -175,7 +175,7 @@ class Option:
     name : the Python keyword and service field (``delta``); the CLI flag is :attr:`flag`.
     kind : 'int' | 'float' | 'str' | 'choice' | 'unit' | 'path'
     group : 'read' | 'select' | 'render' — which stage takes it — or 'run' (how an
-        archive run goes: workers, limits).
+        archive run goes: workers, limits) or 'search' (querying an archive's output).
     help : one line; ``{default}`` in it is filled from ``default`` (``{default:g}``
         and the like work), so help never restates a constant.
     choices : allowed values for 'choice' (a callable returning them, for lazy tables).
@@ -204,6 +204,12 @@ class Option:
 
     def help_text(self) -> str:
         return self.help.format(default=self.default)
+
+
+def _tags() -> tuple[str, ...]:
+    from .content.tags import TAG_NAMES  # lazily: numpy behind it
+
+    return TAG_NAMES
 
 
 def _methods() -> tuple[str, ...]:
@@ -247,6 +253,11 @@ OPTIONS: tuple[Option, ...] = (
            minimum=1e-6, default=ARCHIVE_MAX_BYTES / (1024 * 1024), shells=_CLI_ONLY),
     Option("max_frames", "int", "run", "most frames a clip may have, checked while reading (default {default:,})",
            "N", minimum=1, default=ARCHIVE_MAX_FRAMES, shells=_CLI_ONLY),
+    # Searching an archive's output (`search`).
+    Option("like", "str", "search", "a clip of the archive: its path under the archived folder "
+           "(e.g. subjects/02/02_01.amc) or its name when only one clip has it", "CLIP", shells=("cli",)),
+    Option("tag", "choice", "search", "keep clips that have this tag (repeat for several: all must hold)",
+           choices=_tags, shells=("cli",)),
 )
 
 _BY_NAME = {o.name: o for o in OPTIONS}

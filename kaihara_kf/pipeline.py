@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any, Union
 import numpy as np
 
 from .calibration import calibration_warning, detect_calibration_frames
+from .content import content_report
 from .errors import NumericError
 from .events import detect_events
 from .features import compute_features
@@ -246,7 +247,8 @@ analyse_file = analyze_file
 
 
 def keyframes_report(analysis: Analysis) -> dict:
-    """The JSON-able keyframe summary shared by ``select --json``, sidecars and the service."""
+    """The JSON-able keyframe summary shared by ``select --json``, sidecars and the service; ``content``
+    is the clip's tags, measures and descriptor (:func:`kaihara_kf.content.content_report`)."""
     clip, sel = analysis.clip, analysis.selection
     return {
         "clip": clip.name,
@@ -268,6 +270,8 @@ def keyframes_report(analysis: Analysis) -> dict:
         "ground_m": round(float(analysis.features.ground), 6),
         "calibration_frames": int(analysis.calibration_frames),
         "warnings": list(clip.warnings) + list(getattr(sel, "warnings", ())),
+        # What the body does: tags, measures, descriptor (kaihara_kf.content); a few ms per clip.
+        "content": content_report(analysis),
     }
 
 

@@ -595,3 +595,55 @@ def test_demo_runs_in_process_without_dask(tmp_path):
     blocked = subprocess.run([PY, "-c", remote], env=cli_env(), capture_output=True, text=True, timeout=60)
     assert blocked.returncode == 2 and "Dask is not installed" in blocked.stderr, blocked.stderr
     assert blocked.stderr.rstrip().endswith("leave the scheduler out (--scheduler)"), blocked.stderr
+
+
+def test_content_tags_in_sidecar_manifest_and_search(tmp_path, cmu_dir):
+    """Every clip's tags and descriptor reach its sidecar, its manifest record and the search index;
+    an archive made before tags existed gets them on the next run without re-rendering."""
+    from kaihara_kf.content import describe, is_current
+    from kaihara_kf.content.search import INDEX_FILE
+    from kaihara_kf.pipeline import analyze_file
+
+    src, out = tmp_path / "src", tmp_path / "out"
+    sources = _good_tree(src, cmu_dir)  # the runs 09_06, 16_35 and 02_03
+    run = _cli(src, out, "--workers", "1", "--scene", "thumbnail")
+    assert run.returncode == 0, run.stderr
+    man = _manifest(out)
+    for source in sources:
+        rec = man[source]
+        side = json.loads((out / rec["outputs"]["json"]).read_text())
+        assert side["content"] == rec["content"] and is_current(rec["content"])
+        local = describe(analyze_file(src / source))
+        assert rec["content"]["tags"] == list(local.tags.names) and "flight" in local.tags.names
+    assert (out / INDEX_FILE).is_file()
+    found = run_cli("search", out, "--like", "09_06", "--tag", "flight", "--json")
+    assert found.returncode == 0, found.stderr
+    hits = json.loads(found.stdout)["results"]
+    assert {h["source"] for h in hits} == set(sources) - {"subjects/09/09_06.amc"}
+
+    # What an archive of the previous version holds: no content anywhere, no search index.
+    for rec in man.values():
+        rec.pop("content")
+        side_path = out / rec["outputs"]["json"]
+        side = json.loads(side_path.read_text())
+        del side["content"]
+        side_path.write_text(json.dumps(side, indent=2) + "\n")
+    (out / "manifest.jsonl").write_text("".join(json.dumps(r) + "\n" for r in man.values()))
+    (out / INDEX_FILE).unlink()
+    images = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.suffix in (".png", ".jpg", ".webp")}
+    assert images
+    run = _cli(src, out, "--workers", "1", "--scene", "thumbnail")
+    assert run.returncode == 0, run.stderr
+    assert ", 0 to render, 3 up to date but for their content tags" in run.stderr
+    assert {p: p.stat().st_mtime_ns for p in images} == images  # not one image re-rendered
+    again = _manifest(out)
+    for source in sources:
+        rec = again[source]
+        assert rec["status"] == "skipped" and rec["hash"] == man[source]["hash"]
+        side = json.loads((out / rec["outputs"]["json"]).read_text())
+        assert side["content"] == rec["content"] and "flight" in rec["content"]["tags"]
+        assert side["keyframes"] == man[source]["keyframes"]  # the rest of the sidecar as it was
+    assert (out / INDEX_FILE).is_file() and '"t":' in (out / "index.html").read_text()
+    # and a third run has nothing left to do
+    run = _cli(src, out, "--workers", "1", "--scene", "thumbnail")
+    assert run.returncode == 0 and ", 0 to render" in run.stderr and "content tags" not in run.stderr

@@ -498,3 +498,83 @@ def test_a_wide_sheet_fits_the_page_and_opens_at_full_size(site, browser, tmp_pa
     browser.click(".sheet img")
     browser.wait_event("Page.loadEventFired")
     assert _file_of(browser.js("location.href")) == tmp_path / "wide" / "strip.png"
+
+
+# --- content tags and similar clips ----------------------------------------------------------
+
+def _tags_of(rec) -> set[str]:
+    return set((rec.get("content") or {}).get("tags") or ())
+
+
+def _tag_counts(b) -> dict:
+    return b.js("Object.fromEntries(Array.from(document.querySelectorAll('.tags button.tag')).map(x => "
+                "[x.dataset.tag, [parseInt(x.querySelector('.n').textContent, 10), x.disabled, "
+                "x.getAttribute('aria-pressed')]]))")
+
+
+def test_filter_by_several_tags_with_counts_and_sort_by_steps(site, browser):
+    """Tags from the archive's own manifest: flight on the runs and the jump, not the walk; two tags
+    pressed keep the clips with both; each button counts the clips pressing it would leave."""
+    ok = _ok(site)
+    by_source = {r["source"]: r for r in ok}
+    assert _tags_of(by_source["jumps/13_39.amc"]) >= {"flight", "in_place"}
+    assert "flight" not in _tags_of(next(r for r in ok if r["clip"] == WEIRD))  # CMU 16_15, a walk
+    _open_index(browser, site)
+    counts = _tag_counts(browser)
+    for tag, (n, disabled, pressed) in counts.items():
+        assert n == sum(tag in _tags_of(r) for r in ok) and disabled == (n == 0) and pressed == "false", tag
+    browser.click('.tags button[data-tag="flight"]')
+    browser.until("location.hash.indexOf('tags=flight') >= 0")
+    flying = {r["source"] for r in ok if "flight" in _tags_of(r)}
+    assert set(_names_in_dom(browser)) == flying and len(flying) == 3
+    counts = _tag_counts(browser)
+    assert counts["flight"][:1] == [3] and counts["flight"][2] == "true"
+    assert counts["travels"][0] == sum("travels" in _tags_of(by_source[s]) for s in flying)
+    browser.click('.tags button[data-tag="travels"]')
+    browser.until("location.hash.indexOf('tags=flight,travels') >= 0")
+    both = {r["source"] for r in ok if {"flight", "travels"} <= _tags_of(r)}
+    assert set(_names_in_dom(browser)) == both == {"walks/02_03.amc", "09_06.amc"}
+    assert _tag_counts(browser)["in_place"][:2] == [0, True]  # none of these stays in place
+    chips = browser.js("Array.from(document.querySelectorAll('#grid .card')).map(c => "
+                       "Array.from(c.querySelectorAll('.chips span')).map(s => s.textContent))")
+    assert all({"flight", "travels"} <= set(c) for c in chips)
+    shot = browser.screenshot(site["root"] / "index-tags.png")
+    assert _limb_mask(shot).sum() > 2000  # the two cards' figures are on screen
+    # The state is in the URL: reopening it restores both tags; a tag with a folder narrows further.
+    _open_index(browser, site, "#tags=flight,travels&folder=walks")
+    assert _names_in_dom(browser) == ["walks/02_03.amc"]
+    browser.click("#tags-clear")
+    browser.until("location.hash.indexOf('tags=') < 0")
+    assert _names_in_dom(browser) == ["walks/02_03.amc"]  # the folder stays
+    # Sorting by the numbers: steps (clips without them, the failed one, last)
+    _open_index(browser, site)
+    browser.click('.sort button[data-sort="steps"]')
+    browser.until("location.hash.indexOf('sort=steps') >= 0")
+    want = [r["source"] for r in sorted(ok, key=lambda r: (r["content"]["steps"], r["clip"].casefold()))]
+    assert _names_in_dom(browser)[:-1] == want
+    browser.click('.sort button[data-sort="distance"]')
+    browser.until("location.hash.indexOf('sort=distance') >= 0")
+    assert _names_in_dom(browser)[0] == "jumps/13_39.amc"  # the jump in place travels least
+
+
+def test_clip_page_lists_the_most_similar_clips_with_their_cards(site, browser):
+    from kaihara_kf.content.search import build_index, rank
+
+    ok = _ok(site)
+    index = build_index(ok)
+    walk = next(r for r in ok if r["clip"] == WEIRD)
+    browser.goto((site["out"] / gallery.clip_page_path(walk)).as_uri())
+    browser.images_loaded()
+    info = browser.js("""(() => ({
+        tags: Array.from(document.querySelectorAll('ul.tags li')).map(li => li.textContent),
+        similar: Array.from(document.querySelectorAll('ol.similar li')).map(li => ({
+            name: li.querySelector('.clip-link').textContent, href: li.querySelector('a').href,
+            img: li.querySelector('img').naturalWidth})) }))()""")
+    want = [h.name for h in rank(index, index.find(walk["source"]), limit=gallery.SIMILAR)]
+    assert [s["name"] for s in info["similar"]] == want and len(want) == len(ok) - 1
+    assert all(s["img"] > 0 for s in info["similar"])  # every card image loads from disk
+    for s in info["similar"]:
+        assert _file_of(s["href"]).is_file(), s
+    assert "steps" in info["tags"] and "travels" in info["tags"]
+    shot = browser.screenshot(site["root"] / "clip-similar.png")
+    assert _limb_mask(shot).sum() > 2000

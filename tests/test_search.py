@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kaihara_kf.content import DIMENSIONS, content_report
+from kaihara_kf.content import CONTENT_FORMAT, DIMENSIONS, content_report
 from kaihara_kf.content.search import (
     build_index,
     load_index,
@@ -73,7 +73,8 @@ def test_find_by_path_stem_or_unique_name(five):
         five.find("99_99")
     assert err.value.option == "like" and "--" not in str(err.value)
     twice = build_index([{"source": f"{d}/02_01.amc", "clip": "02_01",
-                          "content": {"descriptor": [0.0] * DIMENSIONS, "tags": []}} for d in ("a", "b")])
+                          "content": {"descriptor": [0.0] * DIMENSIONS, "tags": [], "format": CONTENT_FORMAT}}
+                         for d in ("a", "b")])
     with pytest.raises(UsageError, match="names 2 clips") as err:
         twice.find("02_01")
     assert err.value.option == "like"
@@ -81,9 +82,12 @@ def test_find_by_path_stem_or_unique_name(five):
 
 
 def test_entries_without_a_descriptor_are_left_out():
-    entries = [{"source": "a.amc", "clip": "a", "content": {"descriptor": [0.1] * DIMENSIONS, "tags": ["still"]}},
-               {"source": "old.amc", "clip": "old"},  # an archive of the previous version
-               {"source": "bad.amc", "clip": "bad", "content": {"descriptor": [0.1] * 3}}]
+    entries = [{"source": "a.amc", "clip": "a",
+                "content": {"descriptor": [0.1] * DIMENSIONS, "tags": ["still"], "format": CONTENT_FORMAT}},
+               {"source": "old.amc", "clip": "old"},  # an archive made before tags existed
+               {"source": "bad.amc", "clip": "bad", "content": {"descriptor": [0.1] * 3, "tags": []}},
+               {"source": "other.amc", "clip": "other",  # made under other rules
+                "content": {"descriptor": [0.1] * DIMENSIONS, "tags": [], "format": CONTENT_FORMAT + 1}}]
     index = build_index(entries)
     assert index.keys == ("a.amc",) and index.tag_names(0) == ["still"]
     assert rank(index, 0) == []
@@ -95,7 +99,8 @@ def _synthetic(n, seed=0):
     tags = rng.integers(0, 2, size=(n, 3)).astype(bool)
     names = ["flight", "turns", "still"]
     return build_index([{"source": f"c{i:05d}.amc", "clip": f"c{i:05d}",
-                         "content": {"descriptor": vecs[i].tolist(), "tags": [t for t, on in zip(names, tags[i]) if on]}}
+                         "content": {"descriptor": vecs[i].tolist(), "format": CONTENT_FORMAT,
+                                     "tags": [t for t, on in zip(names, tags[i]) if on]}}
                         for i in range(n)]), vecs, tags
 
 
@@ -116,11 +121,45 @@ def test_ranking_equals_brute_force_and_nearest_all_agrees():
         assert row not in ids[row] and np.all(np.diff(dists[row]) >= 0)
 
 
+def test_nearest_all_updated_from_an_earlier_answer_equals_a_fresh_one():
+    """The gallery's rerun: clips changed, added and removed since the last answer; the update
+    (changed clips against all, the rest merged) is exactly the full computation."""
+    from kaihara_kf.content.search import SearchIndex
+
+    index, vecs, _ = _synthetic(600, seed=3)
+    ids, dists = nearest_all(index, k=5, block=128)
+    previous = (index.keys, index.vectors, ids, dists)
+    rng = np.random.default_rng(9)
+    vectors = index.vectors.copy()
+    vectors[rng.choice(600, 7, replace=False)] = rng.random((7, DIMENSIONS), dtype=np.float32)  # changed
+    keep = np.ones(600, dtype=bool)
+    keep[rng.choice(600, 5, replace=False)] = False  # removed
+    keys = [k for k, on in zip(index.keys, keep) if on] + [f"new{i}" for i in range(4)]  # added
+    vectors = np.concatenate((vectors[keep], rng.random((4, DIMENSIONS), dtype=np.float32)))
+    later = SearchIndex(keys=tuple(keys), names=tuple(keys), vectors=vectors,
+                        tags=np.zeros(len(keys), dtype=np.uint32),
+                        measures=np.zeros((len(keys), index.measures.shape[1]), dtype=np.float32))
+    fresh_ids, fresh_d = nearest_all(later, k=5, block=128)
+    upd_ids, upd_d = nearest_all(later, k=5, block=128, previous=previous)
+    np.testing.assert_array_equal(upd_ids, fresh_ids)
+    np.testing.assert_allclose(upd_d, fresh_d, rtol=1e-5, atol=1e-6)
+    # nothing changed: the earlier answer stands as it is
+    again_ids, _ = nearest_all(index, k=5, previous=previous)
+    np.testing.assert_array_equal(again_ids, ids)
+    # an answer for another k is not used (and not wrong)
+    other = (index.keys, index.vectors, ids[:, :3], dists[:, :3])
+    np.testing.assert_array_equal(nearest_all(later, k=5, previous=other)[0], fresh_ids)
+
+
 def test_nearest_all_with_fewer_clips_than_k():
     index, _, _ = _synthetic(3)
     ids, dists = nearest_all(index, k=5)
     assert ids.shape == (3, 5) and (ids[:, 2:] == -1).all() and np.isinf(dists[:, 2:]).all()
     assert set(ids[0, :2]) == {1, 2}
+    # grown from 3 to 8 clips: the empty slots fill from the new ones
+    bigger, _, _ = _synthetic(8)
+    upd = nearest_all(bigger, k=5, previous=(index.keys, index.vectors, ids, dists))[0]
+    np.testing.assert_array_equal(upd, nearest_all(bigger, k=5)[0])
 
 
 def test_saved_index_round_trips_and_knows_when_it_is_stale(tmp_path):
@@ -147,7 +186,8 @@ def test_search_command_on_an_archive_folder(tmp_path, five):
     from kaihara_kf.content.search import INDEX_FILE
 
     lines = [{"source": key, "clip": name, "status": "ok",
-              "content": {"descriptor": five.vectors[i].tolist(), "tags": five.tag_names(i), **five.measure(i)}}
+              "content": {"descriptor": five.vectors[i].tolist(), "tags": five.tag_names(i), **five.measure(i),
+                          "format": CONTENT_FORMAT}}
              for i, (key, name) in enumerate(zip(five.keys, five.names))]
     lines.append({"source": "subjects/broken.amc", "status": "failed", "error": "broken.amc:3: bad"})
     (tmp_path / "manifest.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines) + '{"torn')
@@ -162,10 +202,11 @@ def test_search_command_on_an_archive_folder(tmp_path, five):
     out = proc.stdout.splitlines()
     assert out[0].startswith("clips like subjects/09_06.amc (flight steps travels")
     assert len(out) == 2 and "subjects/16_35.amc" in out[1]
-    for args, words in ((("--like", "02_01", "--tag", "flying"), "unknown tag 'flying'"),
-                        (("--like", "nothing"), "no clip 'nothing'")):
+    for args, words in ((("--like", "02_01", "--tag", "flying"), "--tag: 'flying' is not one of flight"),
+                        (("--like", "nothing"), "no clip 'nothing'")):  # said with the flag: (--like)
         proc = run_cli("search", str(tmp_path), *args)
         assert proc.returncode == 2 and proc.stdout == "", (args, proc.stdout)
         assert len(proc.stderr.splitlines()) == 1 and words in proc.stderr, proc.stderr
+        assert "--like" in proc.stderr or "--tag" in proc.stderr  # the option said as this shell's flag
     proc = run_cli("search", str(tmp_path / "nowhere"), "--like", "02_01")
     assert proc.returncode == 2 and "no manifest.jsonl" in proc.stderr

@@ -140,6 +140,11 @@ def test_summary_png_round_trip(server, walk_upload, analyse_walk):
     assert image.width > image.height > 0  # a strip of six poses
     want = [int(k) for k in analyse_walk(count=6).selection.keyframes]
     assert r.headers["x-keyframes"] == ",".join(map(str, want))
+    # The clip's content tags, as the library computes them (a walk: steps, travels)
+    from kaihara_kf.content import describe
+
+    tags = describe(analyse_walk(count=6)).tags.names
+    assert r.headers["x-tags"] == ",".join(tags) and "travels" in tags
     # Not a blank canvas: the figures are drawn.
     extrema = image.convert("L").getextrema()
     assert extrema[1] - extrema[0] > 50
@@ -170,6 +175,12 @@ def test_summary_json_round_trip(server, walk_upload, analyse_walk):
     assert all(f["min"] <= f["mean"] <= f["max"] for f in feats.values())
     assert body["camera"], "the JSON carries the camera the sheet was drawn with"
     assert "kaihara-kf-req-" not in json.dumps(body)
+    # content: the tags and measures the archive's gallery shows, and the search descriptor
+    from kaihara_kf.content import describe
+
+    local = describe(analyse_walk(count=4))
+    assert body["content"]["tags"] == list(local.tags.names) and body["content"]["steps"] == local.tags.measures["steps"]
+    assert len(body["content"]["descriptor"]) == local.descriptor.size
 
 
 def test_bvh_round_trip(server, cmu_bvh_dir):

@@ -6,8 +6,10 @@
 ``OUT/index.html``
     Cards for every clip — the card image (``outputs["card"]``, else the
     thumbnail, else the sheet), name, folder, frames, duration, keyframes,
-    warnings — and, for a failed clip, its one-line message. Sort by name,
-    duration, frames, keyframes or status; filter by text and by folder; show all,
+    warnings, content tags — and, for a failed clip, its one-line message. Sort by
+    name, duration, frames, keyframes, status, steps, distance or turns; filter by
+    text, by folder and by content tags (several at once: a clip must have them all;
+    each tag shows how many of the clips the other filters leave have it); show all,
     ok or failed clips. The clip list is embedded as JSON and only one page of
     cards (:data:`PAGE_SIZE`) is in the DOM at a time, images ``loading="lazy"``,
     so an archive of thousands of clips opens at once. The animated preview
@@ -22,7 +24,8 @@
     as the sidecar's ``"card": {"frames": [...]}`` says), warnings, the sidecar
     JSON, source and skeleton paths and the files; links to the index and to the
     previous and next clip in name order (keys ``←``/``k``, ``→``/``j``, ``u`` or
-    ``Esc`` for the index).
+    ``Esc`` for the index); the clip's tags and measures, and its five most similar
+    clips (:mod:`kaihara_kf.content.search`) with their cards.
 
 This module decides what the pages show; the HTML is in
 ``kaihara_kf/templates/gallery/`` and the CSS and JavaScript in
@@ -48,18 +51,23 @@ from os import PathLike
 from pathlib import Path
 from urllib.parse import quote
 
+import numpy as np
+
 from .. import templates
+from ..content import MEASURES, TAG_NAMES, TAGS, is_current
 from ..io.fsutil import atomic_write_text
 
 __all__ = ["INDEX", "write_gallery", "render_index", "render_clip_page", "index_entries", "clip_page_path",
-           "gallery_order", "card_frames", "PAGE_SIZE", "SORT_KEYS"]
+           "gallery_order", "card_frames", "similar_clips", "PAGE_SIZE", "SORT_KEYS", "SIMILAR"]
 
 INDEX = "index.html"
 #: Bumped when what a page shows of its record changes (part of every clip page's key, with
 #: the templates' and static files' own fingerprint, so an edit to those rebuilds the pages).
-GALLERY_FORMAT = 2
+GALLERY_FORMAT = 3  # 3: tags, measures and similar clips
 #: Cards per page of the index.
 PAGE_SIZE = 48
+#: Similar clips listed on a clip page.
+SIMILAR = 5
 
 _OK = ("ok", "skipped")
 
@@ -133,6 +141,9 @@ def index_entries(records: Iterable[dict], sizes: dict | None = None) -> list[di
             "k": len(rec.get("keyframes") or []) if ok else None,
             "w": len(rec.get("warnings") or []),
         }
+        content = rec.get("content")
+        if ok and is_current(content):
+            entry.update(_content_entry(content))
         if ok:
             img = outputs.get("card") or outputs.get("thumb") or outputs["sheet"]
             entry.update(p=_href(clip_page_path(rec)), i=_href(img), sh=_href(outputs["sheet"]),
@@ -146,10 +157,20 @@ def index_entries(records: Iterable[dict], sizes: dict | None = None) -> list[di
     return out
 
 
+def _content_entry(content: dict) -> dict:
+    """A card's content fields: ``t`` the tags as bits of :data:`TAG_NAMES` (compact: thousands of
+    cards), ``sp`` steps, ``di`` distance (m), ``tu`` turn (degrees)."""
+    have = set(content.get("tags") or ())
+    return {"t": sum(1 << i for i, name in enumerate(TAG_NAMES) if name in have),
+            "sp": _num(content.get("steps"), int), "di": _num(content.get("distance_m")),
+            "tu": _num(content.get("turn_deg"))}
+
+
 # --- index page ------------------------------------------------------------------------
 
-#: The index's sort keys, in the order of its buttons (``static/gallery-index.js`` knows them too).
-SORT_KEYS = ("name", "duration", "frames", "keyframes", "status")
+#: The index's sort keys, in the order of its buttons (``static/gallery-index.js`` reads them
+#: from the buttons; the numbers it sorts by are named in its NUM table).
+SORT_KEYS = ("name", "duration", "frames", "keyframes", "status", "steps", "distance", "turns")
 
 
 def render_index(records: Iterable[dict], *, title: str = "archive", scene: str | None = None,
@@ -161,9 +182,12 @@ def render_index(records: Iterable[dict], *, title: str = "archive", scene: str 
     for c in entries:
         folders[c["d"]] = folders.get(c["d"], 0) + 1
     about = [text for text, given in ((f"scene {scene}", scene), (f"kaihara-kf {version}", version)) if given]
+    tags = [{"name": t.name, "label": t.label, "bit": 1 << i, "definition": t.describe(),
+             "count": sum(1 for c in entries if c.get("t", 0) & (1 << i))} for i, t in enumerate(TAGS)]
     return templates.render("gallery/index.html", title=title, entries=entries, n_ok=n_ok,
                             n_failed=len(entries) - n_ok, about=about, folders=sorted(folders.items()),
-                            sort_keys=SORT_KEYS, page_size=int(page_size))
+                            sort_keys=SORT_KEYS, page_size=int(page_size), tags=tags,
+                            n_tagged=sum(1 for c in entries if "t" in c))
 
 
 # --- clip page -------------------------------------------------------------------------
@@ -208,6 +232,47 @@ def _keyframe_rows(side: dict, rec: dict, fps, on_card: set[int]) -> list[dict]:
              "mark": "●" if k in on_card else ""} for i, (k, t) in enumerate(zip(keys, times), 1)]
 
 
+#: How a clip page names each measure and formats its value.
+_MEASURE_TEXT = {
+    "duration_s": ("duration", "{:.2f} s"), "distance_m": ("distance travelled", "{:.2f} m"),
+    "steps": ("steps", "{:d}"), "flights": ("flights", "{:d}"), "turn_deg": ("facing change", "{:.0f}°"),
+    "flight_s": ("airborne", "{:.2f} s"), "crouch_s": ("crouching", "{:.2f} s"),
+    "hand_floor_s": ("hand on the floor", "{:.2f} s"), "floor_s": ("on the floor", "{:.2f} s"),
+    "hands_up_s": ("hands above the head", "{:.2f} s"), "still_s": ("still", "{:.2f} s"),
+}
+
+
+def _content_view(content) -> dict | None:
+    """The tags (label, definition) and measures (label, text) a clip page shows, or None."""
+    if not is_current(content):
+        return None
+    have = set(content.get("tags") or ())
+    measures = []
+    for name in MEASURES:
+        value = _num(content.get(name), int if name in ("steps", "flights") else float)
+        if name.endswith("_s") and name != "duration_s" and not value:
+            continue  # seconds in a state the clip is never in: no line
+        if value is not None:
+            label, fmt = _MEASURE_TEXT[name]
+            measures.append({"label": label, "text": fmt.format(value)})
+    return {"tags": [{"name": t.name, "label": t.label, "definition": t.describe()} for t in TAGS if t.name in have],
+            "measures": measures}
+
+
+def _similar_view(similar, here: str) -> list[dict]:
+    """The similar clips' cards: name, page, image, distance and tags, links relative to ``here``."""
+    labels = {t.name: t.label for t in TAGS}
+    out = []
+    for other, distance in similar or ():
+        outputs = other.get("outputs") or {}
+        img = outputs.get("card") or outputs.get("thumb") or outputs["sheet"]
+        tags = (other.get("content") or {}).get("tags") or []
+        out.append({"name": _name(other), "source": str(other.get("source", "")),
+                    "href": _href(clip_page_path(other), here), "img": _href(img, here),
+                    "distance": f"{distance:.3f}", "tags": " · ".join(labels.get(t, t) for t in tags)})
+    return out
+
+
 _FILES = (("sheet", "contact sheet"), ("json", "sidecar JSON"), ("card", "card image"),
           ("preview", "animated preview"), ("thumb", "thumbnail"))
 
@@ -215,14 +280,15 @@ _FILES = (("sheet", "contact sheet"), ("json", "sidecar JSON"), ("card", "card i
 def render_clip_page(rec: dict, sidecar: dict | None, *, page: str, prev: dict | None = None,
                      next: dict | None = None, title: str = "archive", sidecar_text: str | None = None,
                      sidecar_error: str | None = None, key: str | None = None,
-                     sheet_size: tuple[int, int] | None = None) -> str:
+                     sheet_size: tuple[int, int] | None = None, similar=None) -> str:
     """The page of one ok clip (pure). ``page``: its path relative to OUT (``clip_page_path``).
 
     ``prev``/``next``: the neighbouring records in :func:`gallery_order` (None at
     the ends); ``sidecar``: the parsed sidecar JSON (``sidecar_text`` its text as
     written, shown verbatim), or None with ``sidecar_error`` saying why. ``key``
     (from :func:`_page_key`) goes into a comment on the second line;
-    ``sheet_size``: the sheet's (width, height), for its ``<img>``.
+    ``sheet_size``: the sheet's (width, height), for its ``<img>``; ``similar``: the
+    most similar clips, nearest first, as ``(record, distance)`` (:func:`similar_clips`).
     """
     here = posixpath.dirname(page)
     outputs = rec.get("outputs") or {}
@@ -252,7 +318,8 @@ def render_clip_page(rec: dict, sidecar: dict | None, *, page: str, prev: dict |
         files=[{"label": label, "href": link(outputs[k]), "name": posixpath.basename(outputs[k])}
                for k, label in _FILES if outputs.get(k)],
         sidecar_name=posixpath.basename(outputs.get("json", "")), sidecar_text=sidecar_text,
-        sidecar_error=sidecar_error or "sidecar not available")
+        sidecar_error=sidecar_error or "sidecar not available",
+        content=_content_view(rec.get("content") or side.get("content")), similar=_similar_view(similar, here))
 
 
 # --- writing -------------------------------------------------------------------------
@@ -287,18 +354,21 @@ def _read_sidecar(out: Path, rec: dict) -> tuple[dict | None, str | None, str | 
 _KEY_TAG = "kaihara-kf gallery page "
 # What a clip page shows of its record; the rest (seconds, worker, status ok/skipped) is not on it.
 _PAGE_FIELDS = ("source", "skeleton", "hash", "clip", "frames", "fps", "duration_s", "keyframes", "warnings",
-                "outputs")
+                "outputs", "content")
 
 
-def _page_key(rec: dict, prev: dict | None, next: dict | None, title: str) -> str:
-    """sha256 of everything a clip page is made from; the sidecar is fixed by the record's hash."""
+def _page_key(rec: dict, prev: dict | None, next: dict | None, title: str, similar=()) -> str:
+    """sha256 of everything a clip page is made from; the sidecar is fixed by the record's hash
+    (and its content by the record's)."""
     import hashlib
 
     def near(r):
         return None if r is None else [_name(r), clip_page_path(r)]
 
+    shown = [[near(r), (r.get("outputs") or {}).get("card"), (r.get("content") or {}).get("tags"), f"{d:.3f}"]
+             for r, d in similar]
     parts = [GALLERY_FORMAT, templates.fingerprint(), {k: rec.get(k) for k in _PAGE_FIELDS}, near(prev),
-             near(next), title]
+             near(next), title, shown]
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -312,6 +382,35 @@ def _has_key(path: Path, key: str) -> bool:
     return f"<!-- {_KEY_TAG}{key} -->".encode() in head
 
 
+#: Every clip's similar clips as last computed (for the next run's update), in OUT.
+SIMILAR_CACHE = ".similar-clips.npz"
+
+
+def similar_clips(records: list[dict], k: int = SIMILAR, *, cache: Path | None = None
+                  ) -> dict[str, list[tuple[dict, float]]]:
+    """Each ok clip's ``k`` most similar other clips, nearest first: ``{source: [(record, distance)]}``.
+
+    Clips without current content (failed, or made before tags existed) are neither listed
+    nor given any. All pairs in one blockwise pass (:func:`kaihara_kf.content.search.nearest_all`);
+    with ``cache`` (a file), only the clips that changed since the last call are compared
+    with every other, and the answer is kept there for the next call.
+    """
+    from ..content.search import build_index, load_neighbours, nearest_all, save_neighbours
+
+    index = build_index(r for r in records if _is_ok(r))
+    if len(index) < 2:
+        return {}
+    by_source = {r["source"]: r for r in records}
+    previous = load_neighbours(cache) if cache is not None else None
+    ids, dists = nearest_all(index, k=k, previous=previous)
+    unchanged = (previous is not None and previous[0] == index.keys and previous[2].shape == ids.shape
+                 and np.array_equal(previous[1], index.vectors))
+    if cache is not None and not unchanged:
+        save_neighbours(cache, index, ids, dists)
+    return {key: [(by_source[index.keys[j]], float(d)) for j, d in zip(row_ids, row_d) if j >= 0]
+            for key, row_ids, row_d in zip(index.keys, ids.tolist(), dists.tolist())}
+
+
 def write_gallery(out_dir: str | PathLike, records: Iterable[dict], *, title: str | None = None,
                   scene: str | None = None, version: str | None = None) -> Path:
     """Write ``OUT/index.html`` and a page beside every ok clip's sheet; return the index path.
@@ -323,16 +422,19 @@ def write_gallery(out_dir: str | PathLike, records: Iterable[dict], *, title: st
     records = [r for r in records if isinstance(r, dict) and isinstance(r.get("source"), str)]
     title = title or out.resolve().name or "archive"
     ok = [r for r in gallery_order(records) if _is_ok(r)]
+    similar = similar_clips(ok, cache=out / SIMILAR_CACHE)
     for i, rec in enumerate(ok):
         page = clip_page_path(rec)
         prev, nxt = (ok[i - 1] if i else None), (ok[i + 1] if i + 1 < len(ok) else None)
-        key = _page_key(rec, prev, nxt, title)
+        near = similar.get(rec["source"], [])
+        key = _page_key(rec, prev, nxt, title, near)
         if _has_key(out / page, key):
             continue  # made from the same record, neighbours and title: nothing to rewrite
         sidecar, text, err = _read_sidecar(out, rec)
         atomic_write_text(out / page, render_clip_page(rec, sidecar, page=page, prev=prev, next=nxt, title=title,
                                                        sidecar_text=text, sidecar_error=err, key=key,
-                                                       sheet_size=_png_size(out / rec["outputs"]["sheet"])))
+                                                       sheet_size=_png_size(out / rec["outputs"]["sheet"]),
+                                                       similar=near))
     sizes = {}
     for rec in ok:
         img = rec["outputs"].get("card")

@@ -46,6 +46,8 @@ class ManifestRecord:
     options : the reader/selection options that applied (command line and kaihara.toml).
     settings : the kaihara.toml files that applied, relative to SRC, farthest first.
     timeout_s : the per-clip time limit the clip ran under.
+    content : the clip's tags, measures and descriptor (:func:`kaihara_kf.content.content_report`),
+        as in its sidecar; empty for a failed clip and in manifests written before tags existed.
     """
 
     source: str
@@ -69,6 +71,8 @@ class ManifestRecord:
     options: dict = field(default_factory=dict)
     settings: tuple[str, ...] = ()
     timeout_s: float | None = None
+    # added with content tags and search
+    content: dict = field(default_factory=dict)
 
     __hash__ = None  # holds dicts
 
@@ -92,7 +96,7 @@ class ManifestRecord:
                 kw[k] = tuple(kw[k])
             elif k in kw:
                 kw[k] = ()
-        for k in ("outputs", "options"):
+        for k in ("outputs", "options", "content"):
             if not isinstance(kw.get(k, {}), dict):
                 kw[k] = {}
         if kw.get("status") not in STATUSES:

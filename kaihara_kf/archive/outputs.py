@@ -24,7 +24,7 @@ from pathlib import Path
 from ..errors import OutputError
 from ..io.fsutil import write_temp
 
-__all__ = ["write_clip_files", "sweep_parts", "clip_outputs"]
+__all__ = ["write_clip_files", "sweep_parts", "clip_outputs", "add_to_sidecar"]
 
 
 def clip_outputs(stem: str, has_thumb: bool) -> dict[str, str]:
@@ -64,6 +64,29 @@ def write_clip_files(out: Path, files: dict[str, bytes], sidecar: str) -> None:
                 os.unlink(tmp)
             except OSError:
                 pass
+
+
+def add_to_sidecar(out: Path, rel: str, key: str, value) -> bool:
+    """Set ``key`` in the sidecar ``OUT/rel`` (rewritten atomically, as the worker formats it).
+
+    Returns False, changing nothing, when the sidecar cannot be read or is not a JSON
+    object; raises :class:`~kaihara_kf.errors.OutputError` when it cannot be written.
+    """
+    import json
+
+    from ..io.fsutil import atomic_write_text
+    from ..pipeline import sidecar_json
+
+    path = out / rel
+    try:
+        side = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    if not isinstance(side, dict):
+        return False
+    side[key] = value
+    atomic_write_text(path, sidecar_json(side))
+    return True
 
 
 def _named(exc: OSError, path: Path) -> OutputError:

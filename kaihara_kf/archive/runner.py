@@ -7,21 +7,23 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from collections.abc import Callable
 from pathlib import Path
 from typing import TextIO
 
 from .. import __version__
+from ..content import is_current
+from ..content.search import INDEX_FILE, build_index, manifest_stamp, save_index
 from ..errors import OutputError, UsageError
 from ..io import formats_text
 from ..options import ARCHIVE_MAX_FRAMES, BACKENDS, check_option
 from ..render.scenes import load_scene
 from .discover import MAX_FILE_BYTES, ClipSource, Unreadable, discover, read_bounded
 from .engine import DEFAULT_TIMEOUT_S, EngineInfo, run_jobs
-from .gallery import INDEX, write_gallery
+from .gallery import INDEX, SIMILAR_CACHE, write_gallery
 from .manifest import JOURNAL, MANIFEST, Journal, ManifestRecord, previous_records, write_manifest
-from .outputs import clip_outputs, sweep_parts, write_clip_files
+from .outputs import add_to_sidecar, clip_outputs, sweep_parts, write_clip_files
 from .progress import Progress
 from .settings import root_settings
 from .task import THUMB_WIDTH, ClipJob, ClipResult
@@ -46,6 +48,8 @@ class ArchiveResult:
 
     records : one :class:`ManifestRecord` per clip, in SRC order.
     rendered : clips sent to the workers this run (ok or failed there).
+    tagged : up-to-date clips whose content (tags, descriptor) was missing and was computed
+        this run, without rendering.
     notes : what discovery left out, one line each.
     engine : the cluster used (None when nothing was rendered).
     """
@@ -58,6 +62,7 @@ class ArchiveResult:
     seconds: float = 0.0
     engine: EngineInfo | None = None
     notes: tuple = ()
+    tagged: int = 0
 
     def count(self, status: str) -> int:
         return sum(1 for r in self.records if r.status == status)
@@ -142,7 +147,9 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
         prev = previous_records(run.out)
         _sweep(run.out, run.src, clips, prev)
         records, todo = _plan(run, clips, {} if force else prev, options_key(scene_obj, backend))
-        say(f"{len(clips)} clips under {run.src}, {len(todo)} to render")
+        to_tag = sum(1 for t in todo if t[3])
+        say(f"{len(clips)} clips under {run.src}, {len(todo) - to_tag} to render"
+            + (f", {to_tag} up to date but for their content tags (analysed, not rendered)" if to_tag else ""))
         engine = None
         if todo:
             engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips))
@@ -150,8 +157,8 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
         manifest, index = _write_index(run, ordered, scene)
 
     result = ArchiveResult(out=run.out, index=index, manifest=manifest, records=ordered,
-                           rendered=len(todo), seconds=time.perf_counter() - t_start, engine=engine,
-                           notes=found.notes)
+                           rendered=len(todo) - to_tag, seconds=time.perf_counter() - t_start, engine=engine,
+                           notes=found.notes, tagged=to_tag)
     say(f"{len(ordered)} clips: {result.count('ok')} rendered, {result.count('skipped')} up to date, "
         f"{result.count('failed')} failed in {result.seconds:.1f} s")
     return result
@@ -214,12 +221,14 @@ class _Say:
 def _plan(run: _Run, clips, prev: dict, base_key: dict):
     """Which clips are up to date (their records carried), fail before rendering, or are to render.
 
-    Returns ``(records, todo)``; ``todo`` is ``(clip, hash, motion size)``, longest first so the
-    big clips do not end up alone at the tail of the run.
+    Returns ``(records, todo)``; ``todo`` is ``(clip, hash, motion size, content only)``, longest
+    first so the big clips do not end up alone at the tail of the run. An up-to-date clip whose
+    record lacks current content (made before tags existed) keeps its images and record, and is
+    analysed again for its content alone.
     """
     mapping_digest = _digest_cache(run.max_bytes)
     records: dict[str, ManifestRecord] = {}
-    todo: list[tuple[ClipSource, str, int]] = []
+    todo: list[tuple[ClipSource, str, int, bool]] = []
     for clip in clips:
         try:
             motion, skeleton = run.inputs(clip)
@@ -231,12 +240,14 @@ def _plan(run: _Run, clips, prev: dict, base_key: dict):
         old = prev.get(clip.source)
         if _reusable(old, digest, run.out, run.timeout_s):
             records[clip.source] = old.carried()
+            if old.status in ("ok", "skipped") and not is_current(old.content):
+                todo.append((clip, digest, len(motion), True))
         elif clip.skeleton_error:
             records[clip.source] = _record(clip, run.src, hash=digest, status="failed",
                                            error=clip.skeleton_error, error_kind="invalid_input",
                                            retry=False, seconds=0.0)
         else:
-            todo.append((clip, digest, len(motion)))
+            todo.append((clip, digest, len(motion), False))
         del motion, skeleton
     todo.sort(key=lambda t: (-t[2], t[0].source))
     return records, todo
@@ -248,11 +259,16 @@ def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: floa
     items = [(ClipJob(source=c.source, motion_name=c.motion_name,
                       skeleton_name=None if c.skeleton is None else c.skeleton.name,
                       hash=d, backend=run.backend, version=__version__, options=c.settings.options,
-                      max_bytes=run.max_bytes, max_frames=run.max_frames), c) for c, d, _ in todo]
+                      max_bytes=run.max_bytes, max_frames=run.max_frames, content_only=only), c)
+             for c, d, _, only in todo]
+    content_only = {c.source for c, _, _, only in todo if only}
     try:
         with Journal(run.out) as journal:
             def finished(clip: ClipSource, result: ClipResult) -> None:
-                rec = _store(clip, result, run.src, run.out, run.timeout_s)
+                if clip.source in content_only:  # its images are up to date: the record gains content
+                    rec = _store_content(clip, result, records[clip.source], run.out, say)
+                else:
+                    rec = _store(clip, result, run.src, run.out, run.timeout_s)
                 records[clip.source] = rec
                 problem = journal.append(rec)
                 if problem:
@@ -276,6 +292,8 @@ def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: floa
 def _write_index(run: _Run, ordered: list, scene) -> tuple[Path, Path]:
     """The manifest and the gallery; then the journal goes (the manifest holds all it did)."""
     manifest = write_manifest(run.out, ordered)
+    # The search index (kaihara-kf search): the manifest's descriptors in one array.
+    save_index(run.out / INDEX_FILE, build_index(r.to_dict() for r in ordered), manifest_stamp(manifest))
     try:
         index = write_gallery(run.out, [r.to_dict() for r in ordered], title=run.src.name, scene=scene)
     except OSError as exc:  # the gallery's reads of the clips' sidecars and images
@@ -366,12 +384,28 @@ def _store(clip: ClipSource, result: ClipResult, src: Path, out: Path, timeout_s
                        error=f"{clip.motion_name}: {exc}", **common)
     return _record(clip, src, status="ok", clip=result.clip, frames=result.frames, fps=result.fps,
                    duration_s=result.duration_s, keyframes=result.keyframes, warnings=result.warnings,
-                   outputs=outputs, **common)
+                   outputs=outputs, content=result.content or {}, **common)
+
+
+def _store_content(clip: ClipSource, result: ClipResult, rec: ManifestRecord, out: Path, say) -> ManifestRecord:
+    """An up-to-date clip's record with the content a content-only job computed, also written into
+    its sidecar. Its images stay; when the job failed or the sidecar cannot be written, the record
+    stays as it was (the next run tries again) and one line says why."""
+    if result.status != "ok" or not result.content:
+        say(f"warning: {clip.source}: content tags not added: {result.error}")
+        return rec
+    try:
+        add_to_sidecar(out, rec.outputs.get("json", ""), "content", result.content)
+    except OutputError as exc:
+        say(f"warning: {clip.source}: content tags not added: {exc}")
+        return rec
+    return replace(rec, content=result.content, seconds=result.seconds, cpu_seconds=result.cpu_seconds,
+                   worker=result.worker)
 
 
 def _sweep(out: Path, src: Path, clips, prev) -> None:
     """Temporary files of a killed run: only this runner's names, in its output folders."""
-    names: dict[str, set[str]] = {"": {MANIFEST, INDEX, JOURNAL}}
+    names: dict[str, set[str]] = {"": {MANIFEST, INDEX, JOURNAL, INDEX_FILE, SIMILAR_CACHE}}
     stems = [c.stem for c in clips]
     for rec in prev.values():
         stems.extend(p.rsplit(".", 1)[0] for p in rec.outputs.values() if isinstance(p, str))

@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 from .. import __version__
 from ..errors import KaiharaError
 from ..options import RequestOptions, describe
-from ..pipeline import sidecar_json, summarize_bytes
+from ..content import content_report
+from ..pipeline import analyze_bytes, jsonable, sidecar_json, summarize_bytes
 from ..render.backend import get_renderer
 
 __all__ = ["ClipJob", "ClipResult", "render_task", "summarise_bytes", "thumbnail", "THUMB_WIDTH"]
@@ -47,6 +48,8 @@ class ClipJob:
     options : reader and selection options (command line and kaihara.toml).
     max_bytes : largest motion or skeleton read (the client checked it too).
     max_frames : longest clip read, or None for no bound.
+    content_only : analyse only, for the clip's content (its images are up to date; see
+        :func:`content_task`).
     """
 
     source: str
@@ -58,6 +61,7 @@ class ClipJob:
     options: RequestOptions = field(default_factory=RequestOptions)
     max_bytes: int | None = None
     max_frames: int | None = None
+    content_only: bool = False
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,8 @@ class ClipResult:
     status : 'ok' or 'failed'; png, thumb (JPEG or None) and sidecar (JSON text) only when ok.
     error, error_kind, retry : see :class:`kaihara_kf.archive.manifest.ManifestRecord`.
     keyframes : (K,) frame numbers; the other fields are copied from the sidecar.
+    content : the sidecar's ``content`` (tags, measures, descriptor); a ``content_only`` job
+        returns it alone (no image, no sidecar).
     """
 
     hash: str
@@ -88,6 +94,8 @@ class ClipResult:
     duration_s: float | None = None
     keyframes: tuple[int, ...] = ()
     warnings: tuple[str, ...] = ()
+    content: dict | None = field(default=None, repr=False)
+    content_only: bool = False
 
 
 def failed(hash_: str, error: str, kind: str, *, retry: bool, seconds: float | None = 0.0,
@@ -129,6 +137,8 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
                                 f"install the same version on every worker", "version_mismatch",
                       retry=True, worker=worker)
     try:
+        if job.content_only:
+            return content_task(job, motion, skeleton, started=(t0, c0), worker=worker)
         summary = (work or summarise_bytes)(job, motion, skeleton, scene)
         sidecar = dict(summary.sidecar)
         sidecar["source"] = job.source  # the path under SRC, not the reader's
@@ -146,6 +156,7 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
             duration_s=sidecar.get("duration_s"),
             keyframes=tuple(int(k) for k in sidecar.get("keyframes", [])),
             warnings=tuple(str(w) for w in sidecar.get("warnings", [])),
+            content=sidecar.get("content"),
             seconds=seconds(), cpu_seconds=round(time.process_time() - c0, 4),
         )
     except KaiharaError as exc:
@@ -159,6 +170,22 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
             traceback.print_exc()  # to the worker's stderr
         return failed(job.hash, f"{job.motion_name}: internal error: {type(exc).__name__}: {exc}",
                       "internal_error", retry=True, seconds=seconds(), worker=worker)
+
+
+def content_task(job: ClipJob, motion: bytes, skeleton: bytes | None, *, started: tuple[float, float],
+                 worker: str) -> ClipResult:
+    """The clip's content alone: read and analyse with the clip's options, no rendering.
+
+    For a clip whose images are up to date but whose record lacks content (an archive
+    made before tags existed, or under other rules): the same analysis as the
+    render's, so tags and descriptor describe the frames the sheet shows.
+    """
+    t0, c0 = started
+    analysis = analyze_bytes(motion, job.motion_name, skeleton=skeleton, skeleton_name=job.skeleton_name,
+                             options=job.options, max_bytes=job.max_bytes, max_frames=job.max_frames)
+    return ClipResult(hash=job.hash, status="ok", worker=worker, content=jsonable(content_report(analysis)),
+                      content_only=True, seconds=round(time.perf_counter() - t0, 4),
+                      cpu_seconds=round(time.process_time() - c0, 4))
 
 
 def gallery_extras(summary, job: ClipJob, scene) -> tuple[tuple[tuple[str, str, bytes], ...], dict]:

@@ -29,8 +29,12 @@ import numpy as np
 from .descriptor import DIMENSIONS, compute_descriptor
 from .tags import MEASURES, TAG_NAMES, TAGS, THRESHOLDS, Tags, compute_tags, signals_of
 
-__all__ = ["ClipContent", "describe", "content_report", "TAGS", "TAG_NAMES", "THRESHOLDS", "MEASURES",
-           "DIMENSIONS", "Tags"]
+__all__ = ["ClipContent", "describe", "content_report", "is_current", "CONTENT_FORMAT", "TAGS", "TAG_NAMES",
+           "THRESHOLDS", "MEASURES", "DIMENSIONS", "Tags"]
+
+#: Bumped when a tag's rule or the descriptor changes: an archive then recomputes every clip's
+#: content on its next run (a quick analysis per clip, no rendering).
+CONTENT_FORMAT = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,6 +53,7 @@ class ClipContent:
         ``descriptor`` (floats rounded to 5 decimals: the ranking does not see the rest)."""
         out = self.tags.to_dict()
         out["descriptor"] = [round(float(v), 5) for v in self.descriptor]
+        out["format"] = CONTENT_FORMAT
         return out
 
 
@@ -65,6 +70,13 @@ def describe(analysis) -> ClipContent:
         tags = compute_tags(poses, signals=signals)
         vector = compute_descriptor(analysis.poses, analysis.features, signals, start=start)
     return ClipContent(tags=tags, descriptor=vector)
+
+
+def is_current(content) -> bool:
+    """Whether a ``content`` entry (of a sidecar or manifest record) was made by this version's rules."""
+    return (isinstance(content, dict) and content.get("format") == CONTENT_FORMAT
+            and isinstance(content.get("descriptor"), list) and len(content["descriptor"]) == DIMENSIONS
+            and isinstance(content.get("tags"), list))
 
 
 def content_report(analysis) -> dict:

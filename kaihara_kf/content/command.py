@@ -1,19 +1,17 @@
-"""``kaihara-kf search OUT --like CLIP [--tag T ...] [--json]``: query an archive by example.
+"""The ``search`` command: an archive's clips ranked by similarity to one of them, filtered by tags.
 
-:func:`add_search` declares the command's arguments and :func:`run_search` runs it;
-``cli.py`` registers both. :func:`open_archive_index` is the archive's search index:
-the saved one beside the manifest when it is current, else built from the manifest
-(and saved, when OUT is writable).
+``cli.py`` declares the command's arguments and calls :func:`run_search`.
+:func:`open_archive_index` is the archive's search index: the saved one beside the
+manifest when it is current, else built from the manifest (and saved, when OUT is
+writable).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 
-__all__ = ["add_search", "run_search", "open_archive_index"]
+__all__ = ["run_search", "open_archive_index"]
 
 
 def open_archive_index(out):
@@ -49,58 +47,31 @@ def _manifest_entries(manifest: Path):
                 yield rec
 
 
-def add_search(sub) -> None:
-    """The ``search`` subcommand's arguments (``sub``: argparse subparsers)."""
-    from .tags import TAG_NAMES
-
-    p = sub.add_parser("search", help="rank an archive's clips by similarity to one of them, filtered by tags",
-                       description="Rank the clips of an archive run's output folder by how alike their "
-                                   "motion is to one clip's (the clip itself left out), keeping only clips "
-                                   "with every --tag given. Without --like: list the clips with the tags.")
-    p.add_argument("out", metavar="OUT", help="the output folder of an archive run (holds manifest.jsonl)")
-    p.add_argument("--like", metavar="CLIP", help="a clip of the archive: its path under the archived folder "
-                                                  "(e.g. subjects/02/02_01.amc) or its name when unique")
-    p.add_argument("--tag", action="append", default=[], metavar="|".join(TAG_NAMES),
-                   help="keep clips that have this tag (repeat for several: all must hold)")
-    p.add_argument("--limit", type=_count, default=10, metavar="N", help="at most N clips (default 10)")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text[:40]}'") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
-def run_search(args) -> int:
-    """Run ``search``; one result line per clip (or one JSON object). Exit status 0."""
+def run_search(out, *, like: str | None = None, tags=(), limit: int | None = 10, as_json: bool = False) -> int:
+    """Run ``search`` on the archive output folder ``out``: one line per clip (or one JSON object)
+    on stdout. Exit status 0; a clip or tag that is not there is a :class:`UsageError`."""
     from .search import rank, tag_mask
 
-    tags = [t.strip().lower().replace("-", "_") for t in args.tag]
-    tag_mask(tags)  # an unknown tag is a usage error before the archive is read
-    index = open_archive_index(args.out)
-    like = index.find(args.like) if args.like is not None else None
-    hits = rank(index, like, tags=tags, limit=args.limit)
-    if args.json:
+    tags = list(dict.fromkeys(tags))
+    tag_mask(tags)  # an unknown tag fails before the archive is read
+    index = open_archive_index(out)
+    at = index.find(like) if like is not None else None
+    hits = rank(index, at, tags=tags, limit=limit)
+    if as_json:
         query = None
-        if like is not None:
-            query = {"source": index.keys[like], "clip": index.names[like], "tags": index.tag_names(like),
-                     **index.measure(like)}
+        if at is not None:
+            query = {"source": index.keys[at], "clip": index.names[at], "tags": index.tag_names(at),
+                     **index.measure(at)}
         print(json.dumps({"like": query, "tags": tags, "searched": len(index), "results": [h.to_dict() for h in hits]}))
         return 0
-    out = sys.stdout
-    if like is not None:
-        print(f"clips like {index.keys[like]} ({_summary(index.tag_names(like), index.measure(like))})", file=out)
+    if at is not None:
+        print(f"clips like {index.keys[at]} ({_summary(index.tag_names(at), index.measure(at))})")
     if not hits:
-        print(f"no clip{' with ' + ', '.join(tags) if tags else ''} among {len(index)} searchable clips", file=out)
+        print(f"no clip{' with ' + ', '.join(tags) if tags else ''} among {len(index)} searchable clips")
     width = max((len(h.key) for h in hits), default=0)
     for h in hits:
-        dist = f"{h.distance:6.3f}  " if like is not None else ""
-        print(f"{h.rank:4d}  {dist}{h.key:<{width}}  {_summary(h.tags, h.measures)}", file=out)
+        dist = f"{h.distance:6.3f}  " if at is not None else ""
+        print(f"{h.rank:4d}  {dist}{h.key:<{width}}  {_summary(h.tags, h.measures)}")
     return 0
 
 

@@ -27,7 +27,7 @@ from .descriptor import DIMENSIONS
 from .tags import MEASURES, TAG_NAMES
 
 __all__ = ["INDEX_FILE", "SearchIndex", "Hit", "tag_mask", "rank", "nearest_all", "build_index", "save_index",
-           "load_index"]
+           "load_index", "manifest_stamp", "save_neighbours", "load_neighbours"]
 
 #: The saved index, beside ``manifest.jsonl`` in an archive's OUT.
 INDEX_FILE = "search-index.npz"
@@ -84,9 +84,10 @@ class SearchIndex:
             text = text[2:]
         if not text:
             raise UsageError("no clip given to search by", option="like")
-        positions = {k: i for i, k in enumerate(self.keys)}
-        if text in positions:
-            return positions[text]
+        try:
+            return self.keys.index(text)  # a linear scan in C: faster than a dict built per query
+        except ValueError:
+            pass
         stem = [i for i, k in enumerate(self.keys) if k.rsplit(".", 1)[0] == text]
         if len(stem) == 1:
             return stem[0]
@@ -162,9 +163,18 @@ def rank(index: SearchIndex, like: int | None, *, tags: Iterable[str] = (), limi
             for r, (i, d) in enumerate(zip(chosen.tolist(), dist.tolist()))]
 
 
-def nearest_all(index: SearchIndex, k: int = 5, *, block: int = 512) -> tuple[np.ndarray, np.ndarray]:
+def nearest_all(index: SearchIndex, k: int = 5, *, block: int = 512,
+                previous: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Every clip's ``k`` nearest other clips: ``(N, k)`` int64 positions (-1 where fewer) and
-    ``(N, k)`` float32 distances, computed in blocks of ``block`` rows (memory ``block × N``)."""
+    ``(N, k)`` float32 distances, nearest first, computed in blocks of ``block`` rows
+    (memory ``block × N``).
+
+    previous : ``(keys, vectors, ids, dists)`` of an earlier call (:func:`load_neighbours`).
+        A clip whose key and descriptor are unchanged and whose earlier neighbours all still
+        stand keeps them, merged with the clips that are new or changed; only the others
+        are compared with every clip. An unchanged archive costs O(N), one changed clip
+        O(N) more, instead of O(N²) each time.
+    """
     n = len(index)
     k_eff = max(0, min(k, n - 1))
     ids = np.full((n, k), -1, dtype=np.int64)
@@ -173,30 +183,82 @@ def nearest_all(index: SearchIndex, k: int = 5, *, block: int = 512) -> tuple[np
         return ids, dists
     x = index.vectors.astype(np.float32)
     sq = index.squared_norms
-    for lo in range(0, n, block):
-        hi = min(n, lo + block)
-        d2 = sq[lo:hi, None] - 2.0 * (x[lo:hi] @ x.T) + sq[None, :]
-        d2[np.arange(hi - lo), np.arange(lo, hi)] = np.inf
-        part = np.argpartition(d2, k_eff - 1, axis=1)[:, :k_eff] if k_eff < n else np.argsort(d2, axis=1)
-        vals = np.take_along_axis(d2, part, axis=1)
-        order = np.lexsort((part, vals), axis=1)
-        ids[lo:hi, :k_eff] = np.take_along_axis(part, order, axis=1)
-        dists[lo:hi, :k_eff] = np.sqrt(np.maximum(np.take_along_axis(vals, order, axis=1), 0.0))
+    full = np.ones(n, dtype=bool)
+    if previous is not None:
+        kept = _update_from(previous, index, x, sq, k, k_eff, block)
+        if kept is not None:
+            rows, kept_ids, kept_d = kept
+            ids[rows, :k_eff], dists[rows, :k_eff] = kept_ids, kept_d
+            full[rows] = False
+    rows = np.flatnonzero(full)
+    for lo in range(0, rows.size, block):
+        r = rows[lo:lo + block]
+        d2 = sq[r, None] - 2.0 * (x[r] @ x.T) + sq[None, :]
+        d2[np.arange(r.size), r] = np.inf
+        part = np.argpartition(d2, k_eff - 1, axis=1)[:, :k_eff]
+        ids[r, :k_eff], dists[r, :k_eff] = _ordered(part, np.take_along_axis(d2, part, axis=1))
     return ids, dists
+
+
+def _ordered(cand: np.ndarray, d2: np.ndarray, k: int | None = None):
+    """Candidates sorted by squared distance (ties: position), the first ``k``; distances rooted."""
+    order = np.lexsort((cand, d2), axis=1)[:, :k]
+    return (np.take_along_axis(cand, order, axis=1),
+            np.sqrt(np.maximum(np.take_along_axis(d2, order, axis=1), 0.0)).astype(np.float32))
+
+
+def _update_from(previous, index: SearchIndex, x, sq, k: int, k_eff: int, block: int):
+    """The rows whose earlier neighbours still stand, with those merged with the changed clips:
+    ``(rows, ids, dists)``, or None when ``previous`` does not fit this index."""
+    keys0, x0, ids0, d0 = previous
+    if ids0.ndim != 2 or ids0.shape[1] != k or x0.ndim != 2 or x0.shape[1] != x.shape[1]:
+        return None
+    pos0 = {key: j for j, key in enumerate(keys0)}
+    old = np.array([pos0.get(key, -1) for key in index.keys], dtype=np.int64)
+    same = old >= 0
+    same[same] = np.all(x0[old[same]] == x[same], axis=1)
+    new_of_old = np.full(len(keys0) + 1, -1, dtype=np.int64)  # the last slot: an empty neighbour
+    new_of_old[old[same]] = np.flatnonzero(same)
+    new_of_old[-1] = -2
+    neighbours = new_of_old[np.where(ids0[old[same]] >= 0, ids0[old[same]], len(keys0))]
+    clean = np.all(neighbours != -1, axis=1)  # every earlier neighbour still stands (or the slot was empty)
+    rows = np.flatnonzero(same)[clean]
+    if rows.size == 0:
+        return None
+    kept = neighbours[clean]
+    kept_d2 = np.where(kept >= 0, d0[old[rows]].astype(np.float64) ** 2, np.inf)
+    kept = np.where(kept >= 0, kept, -1)
+    changed = np.flatnonzero(~same)
+    out_ids = np.empty((rows.size, k_eff), dtype=np.int64)
+    out_d = np.empty((rows.size, k_eff), dtype=np.float32)
+    for lo in range(0, rows.size, max(block, 4096)):
+        r = rows[lo:lo + max(block, 4096)]
+        cand = kept[lo:lo + r.size]
+        cand_d2 = kept_d2[lo:lo + r.size]
+        if changed.size:
+            d2 = sq[r, None] - 2.0 * (x[r] @ x[changed].T) + sq[None, changed]
+            cand = np.concatenate((cand, np.broadcast_to(changed, (r.size, changed.size))), axis=1)
+            cand_d2 = np.concatenate((cand_d2, d2), axis=1)
+        cand_d2 = np.where(cand >= 0, cand_d2, np.inf)
+        out_ids[lo:lo + r.size], out_d[lo:lo + r.size] = _ordered(cand, cand_d2, k_eff)
+    return rows, out_ids, out_d
 
 
 def build_index(entries: Iterable[Mapping]) -> SearchIndex:
     """An index from ``{"source", "clip", "content"}`` mappings (manifest records as dicts).
 
-    ``content`` is :func:`kaihara_kf.content.describe`'s JSON form; entries without a
-    descriptor of the right length (failed clips, archives of an older version) are left out.
+    ``content`` is :func:`kaihara_kf.content.content_report`'s JSON form; entries without a
+    current one (:func:`kaihara_kf.content.is_current`: failed clips, archives made before tags
+    existed or under other rules) are left out.
     """
+    from . import is_current
+
     keys, names, vectors, tags, measures = [], [], [], [], []
     for e in entries:
         content = e.get("content") or {}
-        vec = content.get("descriptor")
-        if not isinstance(vec, list) or len(vec) != DIMENSIONS or not isinstance(e.get("source"), str):
+        if not is_current(content) or not isinstance(e.get("source"), str):
             continue
+        vec = content["descriptor"]
         keys.append(e["source"])
         names.append(str(e.get("clip") or e["source"].rsplit("/", 1)[-1].rsplit(".", 1)[0]))
         vectors.append(vec)
@@ -238,6 +300,34 @@ def save_index(path: Path, index: SearchIndex, stamp: Sequence[int] = ()) -> Non
     np.savez(buf, meta=np.frombuffer(_meta(index, stamp), dtype=np.uint8), vectors=index.vectors,
              tags=index.tags, measures=index.measures)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def save_neighbours(path: Path, index: SearchIndex, ids: np.ndarray, dists: np.ndarray) -> None:
+    """Keep :func:`nearest_all`'s answer beside the archive, for the next call's ``previous``."""
+    import io
+
+    from ..io.fsutil import atomic_write_bytes
+
+    buf = io.BytesIO()
+    meta = json.dumps({"format": _FORMAT, "keys": list(index.keys)}).encode("utf-8")
+    np.savez(buf, meta=np.frombuffer(meta, dtype=np.uint8), vectors=index.vectors, ids=ids, dists=dists)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_neighbours(path: Path) -> tuple | None:
+    """``(keys, vectors, ids, dists)`` saved by :func:`save_neighbours`, or None."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(bytes(z["meta"]).decode("utf-8"))
+            keys = tuple(meta["keys"]) if meta.get("format") == _FORMAT else None
+            vectors, ids, dists = z["vectors"], z["ids"], z["dists"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if keys is None or not (len(keys) == len(vectors) == len(ids) == len(dists)) or ids.shape != dists.shape:
+        return None
+    if ids.size and (ids.min() < -1 or ids.max() >= len(keys)):
+        return None
+    return keys, vectors, ids, dists
 
 
 def load_index(path: Path, stamp: Sequence[int] | None = None) -> SearchIndex | None:

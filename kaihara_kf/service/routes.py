@@ -124,7 +124,8 @@ async def summaries(request: Request):
     result = await _run_upload(request, "summary")
     if result.png is not None:
         return Response(result.png, media_type="image/png",
-                        headers={"X-Keyframes": ",".join(str(k) for k in result.keyframes)})
+                        headers={"X-Keyframes": ",".join(str(k) for k in result.keyframes),
+                                 "X-Tags": ",".join(result.tags)})
     return JSONResponse(result.body)
 
 

@@ -53,6 +53,8 @@ class Result:
     body: dict | None = None
     keyframes: tuple[int, ...] = ()
     seconds: float = 0.0
+    #: the clip's content tags (kaihara_kf.content), for the PNG answer's header
+    tags: tuple[str, ...] = ()
 
     @classmethod
     def failure(cls, status: int, error: str, detail: str) -> "Result":
@@ -118,20 +120,25 @@ def run_job(job: Job) -> Result:
                       options=job.options, max_frames=job.max_frames)
         if job.op == "keyframes":
             report = jsonable(keyframes_report(analyze_bytes(job.motion.data, job.motion.filename, **upload)))
-            return Result(ok=True, body=report, keyframes=_keys(report), seconds=time.perf_counter() - t0)
+            return Result(ok=True, body=report, keyframes=_keys(report), tags=_tags(report),
+                          seconds=time.perf_counter() - t0)
         summary = summarize_bytes(job.motion.data, job.motion.filename, **upload)
         # The CLI's sidecar (keyframe report, camera, scene, tiles) plus the features.
         body = jsonable({**summary.sidecar, "features": features_report(summary.analysis)})
         body.setdefault("camera", None)
-        keys, png = _keys(body), bytes(summary.png)
+        keys, tags, png = _keys(body), _tags(body), bytes(summary.png)
         if job.op == "summary" and job.options.format == "png":
             body = None
         elif job.op == "summary":
             png = None
-        return Result(ok=True, png=png, body=body, keyframes=keys, seconds=time.perf_counter() - t0)
+        return Result(ok=True, png=png, body=body, keyframes=keys, tags=tags, seconds=time.perf_counter() - t0)
     except Exception as exc:  # every failure becomes an answer; the worker lives on
         return _error_result(exc)
 
 
 def _keys(report: dict) -> tuple[int, ...]:
     return tuple(int(k) for k in report["keyframes"])
+
+
+def _tags(report: dict) -> tuple[str, ...]:
+    return tuple(str(t) for t in (report.get("content") or {}).get("tags", ()))

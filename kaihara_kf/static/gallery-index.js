@@ -9,20 +9,32 @@
   var folderSel = document.getElementById('folder'), statusSel = document.getElementById('status');
   var count = document.getElementById('count');
   var reduce = window.matchMedia ? window.matchMedia('(prefers-reduced-motion: reduce)') : {matches: false};
-  var state = {q: '', folder: '*', status: '*', sort: 'name', desc: false, page: 1};
-  var NUM = {duration: 'du', frames: 'f', keyframes: 'k'};
+  var state = {q: '', folder: '*', status: '*', sort: 'name', desc: false, page: 1, tags: []};
+  var NUM = {duration: 'du', frames: 'f', keyframes: 'k', steps: 'sp', distance: 'di', turns: 'tu'};
+  var SORTS = Array.prototype.map.call(document.querySelectorAll('.sort button'), function (b) { return b.dataset.sort; });
+  // Content tags: each clip's are bits of c.t, in the order of the tag buttons (none on an old archive).
+  var tagButtons = Array.prototype.slice.call(document.querySelectorAll('.tags button.tag'));
+  var TAGS = tagButtons.map(function (b) {
+    return {name: b.dataset.tag, bit: parseInt(b.dataset.bit, 10), label: b.firstChild.textContent.trim(), button: b};
+  });
+  var tagClear = document.getElementById('tags-clear');
+  function tagBits(names) {
+    return TAGS.reduce(function (m, t) { return names.indexOf(t.name) >= 0 ? m | t.bit : m; }, 0);
+  }
 
   function readHash() {
     var h = location.hash.replace(/^#/, '');
+    state.tags = [];
     h.split('&').forEach(function (kv) {
       if (!kv) return;
       var i = kv.indexOf('='), k = decodeURIComponent(i < 0 ? kv : kv.slice(0, i));
       var v = i < 0 ? '' : decodeURIComponent(kv.slice(i + 1));
       if (k === 'page') state.page = Math.max(1, parseInt(v, 10) || 1);
       else if (k === 'desc') state.desc = v === '1';
+      else if (k === 'tags') state.tags = v.split(',').filter(function (n) { return tagBits([n]); });
       else if (k in state) state[k] = v;
     });
-    if (['name', 'duration', 'frames', 'keyframes', 'status'].indexOf(state.sort) < 0) state.sort = 'name';
+    if (SORTS.indexOf(state.sort) < 0) state.sort = 'name';
   }
   function writeHash() {
     var parts = [];
@@ -30,6 +42,7 @@
       var def = {q: '', folder: '*', status: '*', sort: 'name'}[k];
       if (state[k] !== def) parts.push(k + '=' + encodeURIComponent(state[k]));
     });
+    if (state.tags.length) parts.push('tags=' + state.tags.map(encodeURIComponent).join(','));
     if (state.desc) parts.push('desc=1');
     if (state.page > 1) parts.push('page=' + state.page);
     var h = parts.length ? '#' + parts.join('&') : location.pathname + location.search;
@@ -58,7 +71,7 @@
       return c || cmpName(a, b);
     });
   }
-  function visible() {
+  function filtered() {  // every filter but the tags
     var words = state.q.toLowerCase().split(/\s+/).filter(Boolean);
     return ALL.filter(function (c) {
       if (state.folder !== '*' && c.d !== state.folder) return false;
@@ -66,6 +79,22 @@
       var hay = (c.n + ' ' + c.s + ' ' + (c.e || '')).toLowerCase();
       return words.every(function (w) { return hay.indexOf(w) >= 0; });
     });
+  }
+  function withTags(list, mask) {
+    return mask ? list.filter(function (c) { return ((c.t || 0) & mask) === mask; }) : list;
+  }
+  function showTagCounts(shown) {
+    // Each tag's count: the clips shown now that also have it (what pressing it would leave).
+    var on = tagBits(state.tags);
+    TAGS.forEach(function (t) {
+      var n = 0;
+      for (var i = 0; i < shown.length; i++) if ((shown[i].t || 0) & t.bit) n++;
+      var pressed = (on & t.bit) !== 0;
+      t.button.querySelector('.n').textContent = n;
+      t.button.setAttribute('aria-pressed', pressed ? 'true' : 'false');
+      t.button.disabled = !pressed && n === 0;
+    });
+    if (tagClear) tagClear.hidden = !state.tags.length;
   }
   function el(tag, cls, text) {
     var e = document.createElement(tag);
@@ -78,6 +107,9 @@
     if (c.f != null) m.push(c.f + ' frames');
     if (c.du != null) m.push(c.du.toFixed(2) + ' s');
     if (c.k != null) m.push(c.k + ' keyframes');
+    if (c.sp) m.push(c.sp + ' steps');
+    if (c.di != null && c.di >= 0.05) m.push(c.di.toFixed(1) + ' m');
+    if (c.tu != null && c.tu >= 45) m.push('turns ' + Math.round(c.tu) + '\u00b0');
     return m.join(' \u00b7 ');
   }
   function play(card, c) {
@@ -126,11 +158,18 @@
     m.appendChild(document.createTextNode((c.d ? c.d + '/ \u00b7 ' : '') + (c.st === 'ok' ? meta(c) : 'failed')));
     if (c.w) m.appendChild(el('span', 'warn', ' \u00b7 ' + c.w + ' warning' + (c.w > 1 ? 's' : '')));
     cap.appendChild(m);
+    if (c.t) {
+      var chips = el('div', 'chips');
+      TAGS.forEach(function (t) { if (c.t & t.bit) chips.appendChild(el('span', 'tag', t.label)); });
+      cap.appendChild(chips);
+    }
     f.appendChild(cap);
     return f;
   }
   function render() {
-    var list = sorted(visible());
+    var shown = withTags(filtered(), tagBits(state.tags));
+    showTagCounts(shown);
+    var list = sorted(shown);
     var pages = Math.max(1, Math.ceil(list.length / PAGE));
     state.page = Math.min(Math.max(1, state.page), pages);
     var start = (state.page - 1) * PAGE, slice = list.slice(start, start + PAGE);
@@ -156,6 +195,14 @@
   q.addEventListener('input', function () { state.q = q.value; state.page = 1; render(); });
   folderSel.addEventListener('change', function () { state.folder = folderSel.value; state.page = 1; render(); });
   statusSel.addEventListener('change', function () { state.status = statusSel.value; state.page = 1; render(); });
+  TAGS.forEach(function (t) {
+    t.button.addEventListener('click', function () {
+      var i = state.tags.indexOf(t.name);
+      if (i >= 0) state.tags.splice(i, 1); else state.tags.push(t.name);
+      state.page = 1; render();
+    });
+  });
+  if (tagClear) tagClear.addEventListener('click', function () { state.tags = []; state.page = 1; render(); });
   document.querySelectorAll('.sort button').forEach(function (b) {
     b.addEventListener('click', function () {
       if (state.sort === b.dataset.sort) state.desc = !state.desc;
