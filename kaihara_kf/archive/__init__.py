@@ -4,7 +4,8 @@
 one that needs a skeleton, e.g. ``.amc``, brings it by the table's companion rule),
 renders a sheet, a JSON sidecar and a small thumbnail per clip into OUT,
 mirroring SRC's folders, and writes ``OUT/manifest.jsonl`` (one record per clip)
-and ``OUT/index.html`` (a static gallery that works from the file system).
+and ``OUT/index.html`` (a static gallery that works from the file system), with
+``OUT/search-index.npz`` for ``kaihara-kf search`` (:mod:`kaihara_kf.content`).
 
 The package, along its seams:
 
@@ -26,7 +27,9 @@ How it stays cheap and safe:
   render options, the clip's reader/selection options and ``kaihara_kf.__version__``.
   A clip whose previous record has the same hash, status ok and existing outputs is
   *skipped*; a clip that failed on bad input with the same hash is not retried (it
-  would fail the same way). A run with nothing to do never starts Dask.
+  would fail the same way). A run with nothing to do never starts Dask. A skipped
+  clip whose record lacks current content tags (an archive made before them) is
+  analysed again for them alone (``ClipJob.content_only``), never re-rendered.
 * This process writes every output; each finished clip's files are written as a
   group (sidecar last) and then appended to ``OUT/.manifest-journal.jsonl``, so a
   run killed with ``kill -9`` loses at most the clips in flight; the next run

@@ -148,11 +148,13 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
         _sweep(run.out, run.src, clips, prev)
         records, todo = _plan(run, clips, {} if force else prev, options_key(scene_obj, backend))
         to_tag = sum(1 for t in todo if t[3])
-        say(f"{len(clips)} clips under {run.src}, {len(todo) - to_tag} to render"
-            + (f", {to_tag} up to date but for their content tags (analysed, not rendered)" if to_tag else ""))
-        engine = None
-        if todo:
-            engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips))
+        try:  # from the line that says what is to do, a stop says how far the run got
+            say(f"{len(clips)} clips under {run.src}, {len(todo) - to_tag} to render"
+                + (f", {to_tag} up to date but for their content tags (analysed, not rendered)" if to_tag else ""))
+            engine = _render(run, todo, records, scene_obj, say, progress_interval) if todo else None
+        except KeyboardInterrupt:
+            raise ArchiveInterrupted(f"after {len(records)} of {len(clips)} clips; "
+                                     f"run the same command again to finish the rest") from None
         ordered = [records[c.source] for c in clips if c.source in records]
         manifest, index = _write_index(run, ordered, scene)
 
@@ -253,16 +255,18 @@ def _plan(run: _Run, clips, prev: dict, base_key: dict):
     return records, todo
 
 
-def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: float, *, total: int):
-    """Run the clips to render on the cluster, storing and journaling each as it finishes."""
-    bar = Progress(len(todo), say.stream, interval) if say.on else None
-    items = [(ClipJob(source=c.source, motion_name=c.motion_name,
-                      skeleton_name=None if c.skeleton is None else c.skeleton.name,
-                      hash=d, backend=run.backend, version=__version__, options=c.settings.options,
-                      max_bytes=run.max_bytes, max_frames=run.max_frames, content_only=only), c)
-             for c, d, _, only in todo]
-    content_only = {c.source for c, _, _, only in todo if only}
+def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: float):
+    """Run the clips to render (or to analyse for their content) on the cluster, storing and
+    journaling each as it finishes; a stop (KeyboardInterrupt) passes through, the bar closed."""
+    bar = None
     try:
+        bar = Progress(len(todo), say.stream, interval) if say.on else None
+        items = [(ClipJob(source=c.source, motion_name=c.motion_name,
+                          skeleton_name=None if c.skeleton is None else c.skeleton.name,
+                          hash=d, backend=run.backend, version=__version__, options=c.settings.options,
+                          max_bytes=run.max_bytes, max_frames=run.max_frames, content_only=only), c)
+                 for c, d, _, only in todo]
+        content_only = {c.source for c, _, _, only in todo if only}
         with Journal(run.out) as journal:
             def finished(clip: ClipSource, result: ClipResult) -> None:
                 if clip.source in content_only:  # its images are up to date: the record gains content
@@ -278,12 +282,6 @@ def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: floa
 
             return run_jobs(items, finished, load=run.inputs, workers=run.workers, scheduler=run.scheduler,
                             scene=scene_obj, work=run.work, timeout_s=run.timeout_s)
-    except KeyboardInterrupt:
-        if bar is not None:
-            bar.close()
-            bar = None
-        raise ArchiveInterrupted(f"after {len(records)} of {total} clips; "
-                                 f"run the same command again to finish the rest") from None
     finally:
         if bar is not None:
             bar.close()
