@@ -100,6 +100,8 @@ def _property(opt: Option, scenes: tuple[str, ...]) -> dict:
         doc["maximum"] = min(opt.maximum, MAX_REQUEST_COUNT) if opt.name == "count" else opt.maximum
     elif opt.kind == "choice":
         doc.update(type="string", enum=list(opt.allowed()))
+    elif opt.kind == "bool":
+        doc["type"] = "boolean"
     elif opt.kind == "unit":
         doc.update(type="string", pattern=_UNIT_PATTERN)
     elif opt.name == "scene":
