@@ -354,7 +354,7 @@ def _read_sidecar(out: Path, rec: dict) -> tuple[dict | None, str | None, str | 
 _KEY_TAG = "kaihara-kf gallery page "
 # What a clip page shows of its record; the rest (seconds, worker, status ok/skipped) is not on it.
 _PAGE_FIELDS = ("source", "skeleton", "hash", "clip", "frames", "fps", "duration_s", "keyframes", "warnings",
-                "outputs", "content")
+                "outputs")
 
 
 def _page_key(rec: dict, prev: dict | None, next: dict | None, title: str, similar=()) -> str:
@@ -367,8 +367,12 @@ def _page_key(rec: dict, prev: dict | None, next: dict | None, title: str, simil
 
     shown = [[near(r), (r.get("outputs") or {}).get("card"), (r.get("content") or {}).get("tags"), f"{d:.3f}"]
              for r, d in similar]
+    # The content as the page shows it: its descriptor changes only with its format (the neighbours
+    # it finds are in ``shown``); it also changes the sidecar text shown, which the hash does not cover.
+    content = rec.get("content") if isinstance(rec.get("content"), dict) else {}
+    shows = {k: v for k, v in content.items() if k != "descriptor"}
     parts = [GALLERY_FORMAT, templates.fingerprint(), {k: rec.get(k) for k in _PAGE_FIELDS}, near(prev),
-             near(next), title, shown]
+             near(next), title, shown, shows]
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
 
 
