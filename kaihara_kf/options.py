@@ -180,7 +180,8 @@ class Option:
     name : the Python keyword and service field (``delta``); the CLI flag is :attr:`flag`.
     kind : 'int' | 'float' | 'str' | 'choice' | 'unit' | 'path' | 'bool'
     group : 'read' | 'select' | 'render' — which stage takes it — or 'run' (how an
-        archive run goes: workers, limits), or 'diff' (how two versions are compared).
+        archive run goes: workers, limits), 'diff' (how two versions are compared) or
+        'search' (querying an archive's output).
     help : one line; ``{default}`` in it is filled from ``default`` (``{default:g}``
         and the like work), so help never restates a constant.
     choices : allowed values for 'choice' (a callable returning them, for lazy tables).
@@ -209,6 +210,12 @@ class Option:
 
     def help_text(self) -> str:
         return self.help.format(default=self.default)
+
+
+def _tags() -> tuple[str, ...]:
+    from .content.tags import TAG_NAMES  # lazily: numpy behind it
+
+    return TAG_NAMES
 
 
 def _methods() -> tuple[str, ...]:
@@ -263,6 +270,11 @@ OPTIONS: tuple[Option, ...] = (
            "(default {default:g})", "M", minimum=1e-6, maximum=100.0, default=DIFF_TOLERANCE_M, shells=("cli",)),
     Option("base", "str", "diff", "compare each clip with its version in this folder or git revision "
            "(git cat-file: no network)", "DIR|REV", shells=("cli",)),
+    # Searching an archive's output (`search`).
+    Option("like", "str", "search", "a clip of the archive: its path under the archived folder "
+           "(e.g. subjects/02/02_01.amc) or its name when only one clip has it", "CLIP", shells=("cli",)),
+    Option("tag", "choice", "search", "keep clips that have this tag (repeat for several: all must hold)",
+           choices=_tags, shells=("cli",)),
 )
 
 _BY_NAME = {o.name: o for o in OPTIONS}
