@@ -217,9 +217,9 @@ def test_worker_of_another_version_refuses_and_busy_out_is_locked(tmp_path, cmu_
     src, out = tmp_path / "src", tmp_path / "out"
     _good_tree(src, cmu_dir)
     out.mkdir()
-    from kaihara_kf.archive.runner import _Lock
+    from kaihara_kf.archive.places import LocalOut
 
-    with _Lock(out / archive.LOCK):
+    with LocalOut(out).lock():
         with pytest.raises(archive.UsageError, match="another archive run is writing"):
             archive.run_archive(src, out, workers=1, backend="fake", progress=False)
 
@@ -557,7 +557,9 @@ def test_gallery_extras_are_written_with_the_clip(tmp_path, cmu_dir, monkeypatch
     res = archive.render_task(job, motion, skel, load_scene("thumbnail"))
     assert res.status == "ok", res.error
     assert [(s, k) for s, k, _ in res.extras] == [("card.png", "card"), ("preview.webp", "preview")]
-    rec = runner._store(clip, res, src, out, 600.0)
+    run = runner._Run.checked(src, out, workers=None, scheduler=None, backend="fake", timeout_s=600.0,
+                              max_bytes=None, max_frames=None, work=None)
+    rec = runner._store(clip, res, run)
     assert rec.outputs["card"] == "subjects/09/09_06.card.png" and rec.outputs["preview"].endswith(".preview.webp")
     assert (out / rec.outputs["card"]).read_bytes() == b"card %d" % rec.frames
     assert json.loads((out / rec.outputs["json"]).read_text())["card"] == {"frames": [3, 1, 2]}  # as given

@@ -52,7 +52,7 @@ from .. import templates
 from ..io.fsutil import atomic_write_text
 
 __all__ = ["INDEX", "write_gallery", "render_index", "render_clip_page", "index_entries", "clip_page_path",
-           "gallery_order", "card_frames", "PAGE_SIZE", "SORT_KEYS"]
+           "gallery_order", "card_frames", "LocalFolder", "PAGE_SIZE", "SORT_KEYS"]
 
 INDEX = "index.html"
 #: Bumped when what a page shows of its record changes (part of every clip page's key, with
@@ -257,31 +257,62 @@ def render_clip_page(rec: dict, sidecar: dict | None, *, page: str, prev: dict |
 
 # --- writing -------------------------------------------------------------------------
 
-def _png_size(path: Path) -> tuple[int, int] | None:
-    """Width and height from a PNG's IHDR (24 bytes read), else None."""
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(24)
-    except OSError:
-        return None
-    if len(head) == 24 and head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+def _png_size(head: bytes | None) -> tuple[int, int] | None:
+    """Width and height from a PNG's first 24 bytes (its IHDR), else None."""
+    if head and len(head) >= 24 and head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
         return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
     return None
 
 
-def _read_sidecar(out: Path, rec: dict) -> tuple[dict | None, str | None, str | None]:
-    rel = (rec.get("outputs") or {}).get("json")
+def _read_sidecar(rel: str | None, got) -> tuple[dict | None, str | None, str | None]:
+    """``got``: the sidecar's text, or the exception reading it raised."""
     if not rel:
         return None, None, "no sidecar recorded for this clip"
+    if not isinstance(got, str):
+        why = (getattr(got, "strerror", None) or got) if got is not None else "missing"
+        return None, None, f"{rel}: cannot read ({why})"
     try:
-        text = (out / rel).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        return None, None, f"{rel}: cannot read ({getattr(exc, 'strerror', None) or exc})"
-    try:
-        data = json.loads(text)
+        data = json.loads(got)
     except ValueError as exc:
-        return None, text, f"{rel}: not valid JSON ({exc})"
-    return data, text, None
+        return None, got, f"{rel}: not valid JSON ({exc})"
+    return data, got, None
+
+
+class LocalFolder:
+    """OUT on disk, as :func:`write_gallery` reads and writes it (object storage has its twin,
+    :class:`kaihara_kf.archive.objects.ObjectFolder`)."""
+
+    def __init__(self, out: Path):
+        self.out = out
+
+    def heads(self, rels, n: int) -> dict:
+        got = {}
+        for rel in rels:
+            try:
+                with open(self.out / rel, "rb") as fh:
+                    got[rel] = fh.read(n)
+            except OSError:
+                got[rel] = None
+        return got
+
+    def texts(self, rels) -> dict:
+        got = {}
+        for rel in rels:
+            try:
+                got[rel] = (self.out / rel).read_text(encoding="utf-8")
+            except (OSError, UnicodeDecodeError) as exc:
+                got[rel] = exc
+        return got
+
+    def write_text(self, rel: str, text: str) -> None:
+        atomic_write_text(self.out / rel, text)
+
+    def where(self, rel: str) -> Path:
+        return self.out / rel
+
+    @property
+    def name(self) -> str:
+        return self.out.resolve().name
 
 
 _KEY_TAG = "kaihara-kf gallery page "
@@ -302,44 +333,43 @@ def _page_key(rec: dict, prev: dict | None, next: dict | None, title: str) -> st
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _has_key(path: Path, key: str) -> bool:
-    """Whether the page on disk was made from ``key`` (reads its first 200 bytes)."""
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(200)
-    except OSError:
-        return False
-    return f"<!-- {_KEY_TAG}{key} -->".encode() in head
-
-
-def write_gallery(out_dir: str | PathLike, records: Iterable[dict], *, title: str | None = None,
-                  scene: str | None = None, version: str | None = None) -> Path:
-    """Write ``OUT/index.html`` and a page beside every ok clip's sheet; return the index path.
+def write_gallery(out_dir: str | PathLike | None, records: Iterable[dict], *, title: str | None = None,
+                  scene: str | None = None, version: str | None = None, folder=None):
+    """Write ``OUT/index.html`` and a page beside every ok clip's sheet; return the index's path.
 
     ``records``: the manifest records (dicts as in ``OUT/manifest.jsonl``); sidecars
     are read from ``OUT/<outputs.json>``. ``title`` defaults to OUT's folder name.
+    ``folder``: where OUT is (default: the folder ``out_dir``, :class:`LocalFolder`); the
+    archive passes :class:`kaihara_kf.archive.objects.ObjectFolder` for OUT in object
+    storage, and the index's URL comes back. Reads go in batches (the pages' first 200
+    bytes, then the sidecars and PNG headers of what is rebuilt), so a store is asked
+    a few times, not once per file.
     """
-    out = Path(out_dir)
+    folder = folder or LocalFolder(Path(out_dir))
     records = [r for r in records if isinstance(r, dict) and isinstance(r.get("source"), str)]
-    title = title or out.resolve().name or "archive"
+    title = title or folder.name or "archive"
     ok = [r for r in gallery_order(records) if _is_ok(r)]
+    pages = []
     for i, rec in enumerate(ok):
-        page = clip_page_path(rec)
         prev, nxt = (ok[i - 1] if i else None), (ok[i + 1] if i + 1 < len(ok) else None)
-        key = _page_key(rec, prev, nxt, title)
-        if _has_key(out / page, key):
-            continue  # made from the same record, neighbours and title: nothing to rewrite
-        sidecar, text, err = _read_sidecar(out, rec)
-        atomic_write_text(out / page, render_clip_page(rec, sidecar, page=page, prev=prev, next=nxt, title=title,
-                                                       sidecar_text=text, sidecar_error=err, key=key,
-                                                       sheet_size=_png_size(out / rec["outputs"]["sheet"])))
+        pages.append((rec, clip_page_path(rec), prev, nxt, _page_key(rec, prev, nxt, title)))
+    heads = folder.heads([page for _, page, *_ in pages], 200)
+    # A page made from the same record, neighbours and title: nothing to rewrite.
+    stale = [p for p in pages if f"<!-- {_KEY_TAG}{p[4]} -->".encode() not in (heads.get(p[1]) or b"")]
+    sidecars = folder.texts([rec["outputs"]["json"] for rec, *_ in stale if rec["outputs"].get("json")])
+    pngs = folder.heads([rec["outputs"]["sheet"] for rec, *_ in stale]
+                        + [rec["outputs"]["card"] for rec in ok if rec["outputs"].get("card")], 24)
+    for rec, page, prev, nxt, key in stale:
+        rel = rec["outputs"].get("json")
+        sidecar, text, err = _read_sidecar(rel, sidecars.get(rel) if rel else None)
+        folder.write_text(page, render_clip_page(rec, sidecar, page=page, prev=prev, next=nxt, title=title,
+                                                 sidecar_text=text, sidecar_error=err, key=key,
+                                                 sheet_size=_png_size(pngs.get(rec["outputs"]["sheet"]))))
     sizes = {}
     for rec in ok:
         img = rec["outputs"].get("card")
-        if img:
-            size = _png_size(out / img)
-            if size:
-                sizes[img] = size
-    index = out / INDEX
-    atomic_write_text(index, render_index(records, title=title, scene=scene, version=version, sizes=sizes))
-    return index
+        size = _png_size(pngs.get(img)) if img else None
+        if size:
+            sizes[img] = size
+    folder.write_text(INDEX, render_index(records, title=title, scene=scene, version=version, sizes=sizes))
+    return folder.where(INDEX)

@@ -17,7 +17,8 @@ from pathlib import Path
 from ..errors import OutputError
 from ..io.fsutil import atomic_write_text
 
-__all__ = ["MANIFEST", "JOURNAL", "ManifestRecord", "read_records", "previous_records", "write_manifest",
+__all__ = ["MANIFEST", "JOURNAL", "ManifestRecord", "read_records", "read_records_text", "previous_records",
+           "write_manifest",
            "Journal", "STATUSES"]
 
 MANIFEST = "manifest.jsonl"
@@ -117,6 +118,11 @@ def read_records(path: Path) -> list[ManifestRecord]:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):
         return []
+    return read_records_text(text)
+
+
+def read_records_text(text: str) -> list[ManifestRecord]:
+    """:func:`read_records` of JSONL text already read (OUT in object storage)."""
     out = []
     for line in text.splitlines():
         try:

@@ -17,19 +17,18 @@ from ..errors import OutputError, UsageError
 from ..io import formats_text
 from ..options import ARCHIVE_MAX_FRAMES, BACKENDS, check_option
 from ..render.scenes import load_scene
-from .discover import MAX_FILE_BYTES, ClipSource, Unreadable, discover, read_bounded
+from .discover import MAX_FILE_BYTES, ClipSource, Unreadable
 from .engine import DEFAULT_TIMEOUT_S, EngineInfo, run_jobs
-from .gallery import INDEX, write_gallery
-from .manifest import JOURNAL, MANIFEST, Journal, ManifestRecord, previous_records, write_manifest
-from .outputs import clip_outputs, sweep_parts, write_clip_files
+from .manifest import ManifestRecord
+from .outputs import clip_outputs
+from .places import LOCK, LocalSrc, output_place, source_place
 from .progress import Progress
-from .settings import root_settings
+from .settings import hashed_options, root_settings, shown_options
 from .task import THUMB_WIDTH, ClipJob, ClipResult
 
 __all__ = ["ArchiveResult", "ArchiveInterrupted", "run_archive", "clip_hash", "options_key", "LOCK",
            "ARCHIVE_FORMAT"]
 
-LOCK = ".archive.lock"
 #: Most frames a clip may have by default (:data:`kaihara_kf.options.ARCHIVE_MAX_FRAMES`).
 DEFAULT_MAX_FRAMES = ARCHIVE_MAX_FRAMES
 #: Bumped when the archive's own outputs change shape (part of every hash).
@@ -50,9 +49,9 @@ class ArchiveResult:
     engine : the cluster used (None when nothing was rendered).
     """
 
-    out: Path
-    index: Path
-    manifest: Path
+    out: Path | str
+    index: Path | str
+    manifest: Path | str
     records: list = field(default_factory=list)
     rendered: int = 0
     seconds: float = 0.0
@@ -91,10 +90,8 @@ def clip_hash(motion: bytes, skeleton: bytes | None, options: dict) -> str:
     return h.hexdigest()
 
 
-def _clip_options_key(clip: ClipSource, base: dict, mapping_digest) -> dict:
-    opts = clip.settings.options.to_dict()
-    if "mapping" in opts:  # the file's content, not its path
-        opts["mapping"] = mapping_digest(opts["mapping"])
+def _clip_options_key(clip: ClipSource, base: dict) -> dict:
+    opts = hashed_options(clip.settings.options)  # a mapping by its parsed content, not its path
     return {**base, "clip_options": opts} if opts else base
 
 
@@ -105,9 +102,13 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
                 backend: str | None = None, options: dict | None = None, timeout_s: float | None = None,
                 max_bytes: int | None = None, max_frames: int | None = DEFAULT_MAX_FRAMES,
                 progress: bool = True, progress_stream: TextIO | None = None,
-                progress_interval: float = 10.0, work: Callable | None = None) -> ArchiveResult:
+                progress_interval: float = 10.0, work: Callable | None = None,
+                storage_options: dict | None = None) -> ArchiveResult:
     """Summarise every clip under ``src`` into ``out``; see :mod:`kaihara_kf.archive`.
 
+    src, out : local folders, or URLs of object storage (``s3://bucket/prefix``; see
+        :mod:`kaihara_kf.archive.storage`); ``storage_options``: fsspec's options for them
+        (endpoint, credentials, ...), never shown or recorded.
     workers : local worker processes (default: one per core); ``scheduler``: the
         address of an existing Dask scheduler instead.
     backend : osmesa (default), egl or fake (no GL, for tests).
@@ -125,33 +126,31 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
     """
     t_start = time.perf_counter()
     run = _Run.checked(src, out, workers=workers, scheduler=scheduler, backend=backend, timeout_s=timeout_s,
-                       max_bytes=max_bytes, max_frames=max_frames, work=work)
+                       max_bytes=max_bytes, max_frames=max_frames, work=work, storage_options=storage_options)
     scene_obj = _resolve_scene(scene)
-    found = discover(run.src, exclude=run.out, settings=root_settings(options))
+    found = run.src.discover(run.out, root_settings(options))
     clips = list(found.clips)
     say = _Say(progress_stream or sys.stderr, progress)
     for note in found.notes:
         say(f"note: {note}")
     if not clips:
         raise UsageError(f"{src}: no motion files ({formats_text()}) found")
-    try:
-        run.out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(run.out, exc.strerror or str(exc)) from None
-    with _Lock(run.out / LOCK):
-        prev = previous_records(run.out)
-        _sweep(run.out, run.src, clips, prev)
+    run.out.prepare()
+    with run.out.lock() as lock:
+        prev = run.out.previous()
+        run.out.sweep(run.src, clips, prev)
         records, todo = _plan(run, clips, {} if force else prev, options_key(scene_obj, backend))
         say(f"{len(clips)} clips under {run.src}, {len(todo)} to render")
         engine = None
         if todo:
-            engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips))
+            engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips), lock=lock)
         ordered = [records[c.source] for c in clips if c.source in records]
-        manifest, index = _write_index(run, ordered, scene)
+        lock.check()
+        manifest, index = run.out.finish(ordered, run.src.name, scene)
 
-    result = ArchiveResult(out=run.out, index=index, manifest=manifest, records=ordered,
-                           rendered=len(todo), seconds=time.perf_counter() - t_start, engine=engine,
-                           notes=found.notes)
+    result = ArchiveResult(out=run.out.path if hasattr(run.out, "path") else str(run.out), index=index,
+                           manifest=manifest, records=ordered, rendered=len(todo),
+                           seconds=time.perf_counter() - t_start, engine=engine, notes=found.notes)
     say(f"{len(ordered)} clips: {result.count('ok')} rendered, {result.count('skipped')} up to date, "
         f"{result.count('failed')} failed in {result.seconds:.1f} s")
     return result
@@ -159,10 +158,10 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
 
 @dataclass(frozen=True)
 class _Run:
-    """What one run was asked, checked: real paths of SRC and OUT, the cluster, the limits."""
+    """What one run was asked, checked: where SRC and OUT are, the cluster, the limits."""
 
-    src: Path
-    out: Path
+    src: object  # places.LocalSrc | places.ObjectSrc
+    out: object  # places.LocalOut | places.ObjectOut
     workers: int | None
     scheduler: str | None
     backend: str | None
@@ -172,10 +171,9 @@ class _Run:
     work: Callable | None
 
     @classmethod
-    def checked(cls, src, out, *, workers, scheduler, backend, timeout_s, max_bytes, max_frames, work) -> "_Run":
+    def checked(cls, src, out, *, workers, scheduler, backend, timeout_s, max_bytes, max_frames, work,
+                storage_options=None) -> "_Run":
         """The arguments checked as the command line checks them (library callers get the same errors)."""
-        if not Path(src).is_dir():
-            raise UsageError(f"{src}: not a folder (SRC must be the folder to walk)")
         if workers is not None and scheduler is not None:
             raise UsageError("workers (a local cluster) and scheduler (an existing cluster) exclude each "
                              "other: give one, not both")
@@ -184,18 +182,17 @@ class _Run:
         if backend is not None and backend not in BACKENDS:
             raise UsageError(f"backend '{backend}': unknown render backend; choose one of {', '.join(BACKENDS)}",
                              option="backend")
-        src_p, out_p = Path(os.path.realpath(src)), Path(os.path.realpath(out))
-        if out_p == src_p:
+        src_p, out_p = source_place(src, storage_options), output_place(out, storage_options)
+        if src_p.same_as(out_p):
             raise UsageError("OUT must differ from SRC")
-        if out_p.exists() and not out_p.is_dir():
-            raise UsageError(f"{out}: exists and is not a folder")
         return cls(src=src_p, out=out_p, workers=workers, scheduler=scheduler, backend=backend,
                    timeout_s=DEFAULT_TIMEOUT_S if timeout_s is None else float(timeout_s),
                    max_bytes=MAX_FILE_BYTES if max_bytes is None else int(max_bytes),
                    max_frames=max_frames, work=work)
 
-    def inputs(self, clip: ClipSource) -> tuple[bytes, bytes | None]:
-        return _read_inputs(clip, self.src, self.max_bytes)
+    def inputs(self, clip: ClipSource) -> tuple[bytes | None, bytes | None]:
+        """What goes to the worker with the clip: its bytes (SRC on disk), or nothing (in a store)."""
+        return self.src.load(clip, self.max_bytes)
 
 
 class _Say:
@@ -215,19 +212,21 @@ def _plan(run: _Run, clips, prev: dict, base_key: dict):
     """Which clips are up to date (their records carried), fail before rendering, or are to render.
 
     Returns ``(records, todo)``; ``todo`` is ``(clip, hash, motion size)``, longest first so the
-    big clips do not end up alone at the tail of the run.
+    big clips do not end up alone at the tail of the run. A clip's identity is its bytes on
+    disk, its ETag and size in object storage (:mod:`kaihara_kf.archive.places`).
     """
-    mapping_digest = _digest_cache(run.max_bytes)
+    if run.src.identity_kind != "content":
+        base_key = {**base_key, "identity": run.src.identity_kind}
     records: dict[str, ManifestRecord] = {}
     todo: list[tuple[ClipSource, str, int]] = []
     for clip in clips:
         try:
-            motion, skeleton = run.inputs(clip)
+            motion, skeleton = run.src.identity(clip, run.max_bytes)
         except Unreadable as exc:
             records[clip.source] = _record(clip, run.src, status="failed", error=str(exc),
                                            error_kind="unreadable", retry=True, seconds=0.0)
             continue
-        digest = clip_hash(motion, skeleton, _clip_options_key(clip, base_key, mapping_digest))
+        digest = clip_hash(motion, skeleton, _clip_options_key(clip, base_key))
         old = prev.get(clip.source)
         if _reusable(old, digest, run.out, run.timeout_s):
             records[clip.source] = old.carried()
@@ -236,29 +235,31 @@ def _plan(run: _Run, clips, prev: dict, base_key: dict):
                                            error=clip.skeleton_error, error_kind="invalid_input",
                                            retry=False, seconds=0.0)
         else:
-            todo.append((clip, digest, len(motion)))
+            size = clip.motion_size if clip.motion_size is not None else len(motion)
+            todo.append((clip, digest, size))
         del motion, skeleton
     todo.sort(key=lambda t: (-t[2], t[0].source))
     return records, todo
 
 
-def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: float, *, total: int):
+def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: float, *, total: int, lock):
     """Run the clips to render on the cluster, storing and journaling each as it finishes."""
     bar = Progress(len(todo), say.stream, interval) if say.on else None
-    items = [(ClipJob(source=c.source, motion_name=c.motion_name,
-                      skeleton_name=None if c.skeleton is None else c.skeleton.name,
+    items = [(ClipJob(source=c.source, motion_name=c.motion_name, skeleton_name=c.skeleton_name,
                       hash=d, backend=run.backend, version=__version__, options=c.settings.options,
-                      max_bytes=run.max_bytes, max_frames=run.max_frames), c) for c, d, _ in todo]
+                      max_bytes=run.max_bytes, max_frames=run.max_frames, stem=c.stem,
+                      out_store=run.out.worker_out, **run.src.job_fields(c)), c) for c, d, _ in todo]
     try:
-        with Journal(run.out) as journal:
+        with run.out.journal() as journal:
             def finished(clip: ClipSource, result: ClipResult) -> None:
-                rec = _store(clip, result, run.src, run.out, run.timeout_s)
+                rec = _store(clip, result, run)
                 records[clip.source] = rec
                 problem = journal.append(rec)
                 if problem:
                     say(f"warning: {problem}; a killed run would redo these clips", once=True)
                 if bar is not None:
                     bar.update(rec.status == "failed")
+                lock.check()  # OUT in object storage: stop once another run took the lock over
 
             return run_jobs(items, finished, load=run.inputs, workers=run.workers, scheduler=run.scheduler,
                             scene=scene_obj, work=run.work, timeout_s=run.timeout_s)
@@ -273,141 +274,59 @@ def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: floa
             bar.close()
 
 
-def _write_index(run: _Run, ordered: list, scene) -> tuple[Path, Path]:
-    """The manifest and the gallery; then the journal goes (the manifest holds all it did)."""
-    manifest = write_manifest(run.out, ordered)
-    try:
-        index = write_gallery(run.out, [r.to_dict() for r in ordered], title=run.src.name, scene=scene)
-    except OSError as exc:  # the gallery's reads of the clips' sidecars and images
-        raise OutputError(getattr(exc, "filename", None) or run.out, exc.strerror or str(exc)) from None
-    Journal(run.out).remove()
-    return manifest, index
-
-
 def _resolve_scene(scene: str):
     """Load the preset here: a bad one is exit 2 before any work, and workers get it whole."""
     return load_scene(scene)
 
 
 def _read_inputs(clip: ClipSource, src: Path, limit: int) -> tuple[bytes, bytes | None]:
-    motion = read_bounded(clip.motion, limit, clip.source)
-    skeleton = None
-    if clip.skeleton is not None:
-        skeleton = read_bounded(clip.skeleton, limit, _rel(clip.skeleton, src))
-    return motion, skeleton
+    """A clip's bytes from SRC on disk (the benchmark's serial loop reads them this way)."""
+    return LocalSrc(src).load(clip, limit)
 
 
-def _digest_cache(limit: int):
-    cache: dict[str, str] = {}
-
-    def digest(path: str) -> str:
-        if path not in cache:
-            try:
-                cache[path] = hashlib.sha256(read_bounded(Path(path), limit, path)).hexdigest()
-            except Unreadable:
-                cache[path] = "unreadable"
-        return cache[path]
-
-    return digest
-
-
-def _reusable(rec: ManifestRecord | None, digest: str, out: Path, timeout_s: float) -> bool:
+def _reusable(rec: ManifestRecord | None, digest: str, out, timeout_s: float) -> bool:
     if rec is None or rec.hash != digest:
         return False
     if rec.status in ("ok", "skipped"):
-        return bool(rec.outputs) and all((out / p).is_file() for p in rec.outputs.values())
+        return bool(rec.outputs) and out.exists(rec.outputs.values())
     if rec.error_kind == "timeout":  # would time out again unless given longer
         return rec.timeout_s is not None and timeout_s <= rec.timeout_s
     # Bad input fails the same way again; crashes and the workers' setup are retried.
     return not rec.retries
 
 
-def _record(clip: ClipSource, src: Path, /, **fields) -> ManifestRecord:
-    return ManifestRecord(source=clip.source,
-                          skeleton=None if clip.skeleton is None else _rel(clip.skeleton, src),
-                          options=_shown_options(clip, src), settings=clip.settings.files, **fields)
-
-
-def _shown_options(clip: ClipSource, src: Path) -> dict:
-    opts = clip.settings.options.to_dict()
+def _record(clip: ClipSource, src, /, **fields) -> ManifestRecord:
+    opts = shown_options(clip.settings.options)
     if "mapping" in opts:
-        opts["mapping"] = _rel(Path(opts["mapping"]), src)
-    return opts
+        opts["mapping"] = src.rel(opts["mapping"])
+    return ManifestRecord(source=clip.source, skeleton=None if clip.skeleton is None else src.rel(clip.skeleton),
+                          options=opts, settings=clip.settings.files, **fields)
 
 
-def _rel(path: Path, root: Path) -> str:
-    try:
-        return path.relative_to(root).as_posix()
-    except ValueError:
-        return str(path)
-
-
-def _store(clip: ClipSource, result: ClipResult, src: Path, out: Path, timeout_s: float) -> ManifestRecord:
-    """Write a finished clip's files as one group and return its manifest record.
+def _store(clip: ClipSource, result: ClipResult, run: _Run) -> ManifestRecord:
+    """A finished clip's manifest record, its files written as one group when the worker did not.
 
     An output that cannot be written fails this clip (naming the path), not the run.
     """
     common = dict(hash=result.hash, seconds=result.seconds, cpu_seconds=result.cpu_seconds,
-                  worker=result.worker, timeout_s=timeout_s)
+                  worker=result.worker, timeout_s=run.timeout_s)
     if result.status != "ok":
-        return _record(clip, src, status="failed", error=result.error, error_kind=result.error_kind,
+        return _record(clip, run.src, status="failed", error=result.error, error_kind=result.error_kind,
                        retry=result.retry, **common)
-    outputs = clip_outputs(clip.stem, result.thumb is not None)
-    files = {outputs["sheet"]: result.png, outputs["json"]: result.sidecar.encode("utf-8")}
-    if result.thumb is not None:
-        files[outputs["thumb"]] = result.thumb
-    for suffix, key, data in result.extras:
-        outputs[key] = f"{clip.stem}.{suffix}"
-        files[outputs[key]] = data
-    try:
-        write_clip_files(out, files, sidecar=outputs["json"])
-    except OutputError as exc:  # "cannot write PATH: reason"
-        return _record(clip, src, status="failed", error_kind=exc.outcome, retry=True,
-                       error=f"{clip.motion_name}: {exc}", **common)
-    return _record(clip, src, status="ok", clip=result.clip, frames=result.frames, fps=result.fps,
+    outputs = dict(result.outputs)
+    if not outputs:  # the worker sent the files: write them here
+        outputs = clip_outputs(clip.stem, result.thumb is not None)
+        files = {outputs["sheet"]: result.png, outputs["json"]: result.sidecar.encode("utf-8")}
+        if result.thumb is not None:
+            files[outputs["thumb"]] = result.thumb
+        for suffix, key, data in result.extras:
+            outputs[key] = f"{clip.stem}.{suffix}"
+            files[outputs[key]] = data
+        try:
+            run.out.write_group(files, outputs["json"])
+        except OutputError as exc:  # "cannot write PATH: reason"
+            return _record(clip, run.src, status="failed", error_kind=exc.outcome, retry=True,
+                           error=f"{clip.motion_name}: {exc}", **common)
+    return _record(clip, run.src, status="ok", clip=result.clip, frames=result.frames, fps=result.fps,
                    duration_s=result.duration_s, keyframes=result.keyframes, warnings=result.warnings,
                    outputs=outputs, **common)
-
-
-def _sweep(out: Path, src: Path, clips, prev) -> None:
-    """Temporary files of a killed run: only this runner's names, in its output folders."""
-    names: dict[str, set[str]] = {"": {MANIFEST, INDEX, JOURNAL}}
-    stems = [c.stem for c in clips]
-    for rec in prev.values():
-        stems.extend(p.rsplit(".", 1)[0] for p in rec.outputs.values() if isinstance(p, str))
-    for stem in stems:
-        folder, _, name = stem.rpartition("/")
-        base = name.removesuffix(".thumb")
-        names.setdefault(folder, set()).update({f"{base}.png", f"{base}.json", f"{base}.thumb.jpg",
-                                                f"{base}.card.png", f"{base}.preview.webp"})
-    sweep_parts(out, names, src)
-
-
-class _Lock:
-    """An exclusive lock on OUT, so two runs never write one archive at once."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.fh = None
-
-    def __enter__(self):
-        try:
-            import fcntl
-        except ImportError:  # not POSIX: no lock
-            return self
-        try:
-            self.fh = open(self.path, "a")
-        except OSError as exc:
-            raise OutputError(self.path, exc.strerror or str(exc)) from None
-        try:
-            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self.fh.close()
-            self.fh = None
-            raise UsageError(f"{self.path.parent}: another archive run is writing this folder; "
-                             f"wait for it or choose another OUT") from None
-        return self
-
-    def __exit__(self, *exc):
-        if self.fh is not None:
-            self.fh.close()  # closing releases the flock

@@ -21,12 +21,13 @@ import socket
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from .. import __version__
 from ..errors import KaiharaError
 from ..options import RequestOptions, describe
 from ..pipeline import sidecar_json, summarize_bytes
+from .settings import shown_options
 from ..render.backend import get_renderer
 
 __all__ = ["ClipJob", "ClipResult", "render_task", "summarise_bytes", "thumbnail", "THUMB_WIDTH"]
@@ -47,6 +48,11 @@ class ClipJob:
     options : reader and selection options (command line and kaihara.toml).
     max_bytes : largest motion or skeleton read (the client checked it too).
     max_frames : longest clip read, or None for no bound.
+    source_store, motion_key, skeleton_key : SRC in object storage: where the worker reads
+        the clip itself (the client sends no bytes); a skeleton named on the client's
+        command line still comes as bytes.
+    out_store, stem : OUT in object storage: the worker writes the clip's files there
+        (``<stem>.png`` ..., the sidecar last) and returns none of their bytes.
     """
 
     source: str
@@ -58,6 +64,11 @@ class ClipJob:
     options: RequestOptions = field(default_factory=RequestOptions)
     max_bytes: int | None = None
     max_frames: int | None = None
+    source_store: object = None  # storage.Location (its repr is the URL only: no credentials)
+    motion_key: str | None = None
+    skeleton_key: str | None = None
+    out_store: object = None
+    stem: str | None = None
 
 
 @dataclass(frozen=True)
@@ -67,6 +78,8 @@ class ClipResult:
     status : 'ok' or 'failed'; png, thumb (JPEG or None) and sidecar (JSON text) only when ok.
     error, error_kind, retry : see :class:`kaihara_kf.archive.manifest.ManifestRecord`.
     keyframes : (K,) frame numbers; the other fields are copied from the sidecar.
+    outputs : when the worker wrote the files itself (OUT in object storage), the manifest's
+        ``outputs`` (key -> path relative to OUT), and png, thumb, extras are left empty.
     """
 
     hash: str
@@ -88,6 +101,7 @@ class ClipResult:
     duration_s: float | None = None
     keyframes: tuple[int, ...] = ()
     warnings: tuple[str, ...] = ()
+    outputs: dict = field(default_factory=dict)
 
 
 def failed(hash_: str, error: str, kind: str, *, retry: bool, seconds: float | None = 0.0,
@@ -129,25 +143,30 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
                                 f"install the same version on every worker", "version_mismatch",
                       retry=True, worker=worker)
     try:
+        motion, skeleton = _inputs(job, motion, skeleton)
         summary = (work or summarise_bytes)(job, motion, skeleton, scene)
         sidecar = dict(summary.sidecar)
         sidecar["source"] = job.source  # the path under SRC, not the reader's
         sidecar["archive"] = {"hash": job.hash, "version": __version__}
         if job.options.to_dict():
-            sidecar["archive"]["options"] = job.options.to_dict()
+            sidecar["archive"]["options"] = shown_options(job.options)
         png = bytes(summary.png)
         extras, extra_fields = gallery_extras(summary, job, scene)
         sidecar.update(extra_fields)
-        return ClipResult(
+        result = ClipResult(
             hash=job.hash, status="ok", worker=worker,
-            png=png, thumb=thumbnail(png, THUMB_WIDTH), extras=extras,
+            png=png, thumb=thumbnail(png, THUMB_WIDTH, getattr(summary, "rgb", None)), extras=extras,
             sidecar=sidecar_json(sidecar),  # as pipeline.write_summary writes it
             clip=sidecar.get("clip"), frames=sidecar.get("frames"), fps=sidecar.get("fps"),
             duration_s=sidecar.get("duration_s"),
             keyframes=tuple(int(k) for k in sidecar.get("keyframes", [])),
             warnings=tuple(str(w) for w in sidecar.get("warnings", [])),
-            seconds=seconds(), cpu_seconds=round(time.process_time() - c0, 4),
         )
+        if job.out_store is not None:
+            result = _write_to_store(job, result)
+        return replace(result, seconds=seconds(), cpu_seconds=round(time.process_time() - c0, 4))
+    except _Failed as exc:
+        return replace(exc.result, seconds=seconds(), worker=worker)
     except KaiharaError as exc:
         return failed(job.hash, describe(exc, "archive"), exc.outcome, retry=exc.retryable, seconds=seconds(),
                       worker=worker)
@@ -159,6 +178,60 @@ def render_task(job: ClipJob, motion: bytes, skeleton: bytes | None, scene: obje
             traceback.print_exc()  # to the worker's stderr
         return failed(job.hash, f"{job.motion_name}: internal error: {type(exc).__name__}: {exc}",
                       "internal_error", retry=True, seconds=seconds(), worker=worker)
+
+
+class _Failed(Exception):
+    """A clip that failed on the worker's side of storage (its result already made)."""
+
+    def __init__(self, result: ClipResult):
+        self.result = result
+
+
+def _inputs(job: ClipJob, motion: bytes | None, skeleton: bytes | None) -> tuple[bytes, bytes | None]:
+    """The clip's bytes: sent with the job, or read here from SRC in object storage."""
+    if job.source_store is None or motion is not None:
+        return motion, skeleton
+    from .storage import StorageUnreadable
+
+    try:
+        motion = job.source_store.read(job.motion_key, job.max_bytes, job.source)
+        if skeleton is None and job.skeleton_key:
+            skeleton = job.source_store.read(job.skeleton_key, job.max_bytes, job.skeleton_key)
+    except StorageUnreadable as exc:
+        raise _Failed(failed(job.hash, str(exc), "unreadable", retry=True)) from None
+    except ImportError as exc:  # fsspec or the protocol's package missing on this worker
+        raise _Failed(failed(job.hash, _storage_missing(job.source_store, exc), "storage_unavailable",
+                             retry=True)) from None
+    return motion, skeleton
+
+
+def _write_to_store(job: ClipJob, result: ClipResult) -> ClipResult:
+    """Write the clip's files to OUT in object storage, the sidecar last; the result without their bytes."""
+    from ..errors import OutputError
+    from .objects import put_clip_files
+    from .outputs import clip_outputs
+
+    outputs = clip_outputs(job.stem, result.thumb is not None)
+    files = {outputs["sheet"]: result.png}
+    if result.thumb is not None:
+        files[outputs["thumb"]] = result.thumb
+    for suffix, key, data in result.extras:
+        outputs[key] = f"{job.stem}.{suffix}"
+        files[outputs[key]] = data
+    files[outputs["json"]] = result.sidecar.encode("utf-8")
+    try:
+        put_clip_files(job.out_store, files, outputs["json"])
+    except OutputError as exc:
+        raise _Failed(failed(job.hash, f"{job.motion_name}: {exc}", exc.outcome, retry=True)) from None
+    except ImportError as exc:
+        raise _Failed(failed(job.hash, _storage_missing(job.out_store, exc), "storage_unavailable",
+                             retry=True)) from None
+    return replace(result, png=None, thumb=None, extras=(), outputs=outputs)
+
+
+def _storage_missing(where, exc: ImportError) -> str:
+    return (f"worker cannot open {where.protocol}:// storage ({getattr(exc, 'name', None) or exc} is not "
+            f"installed): install kaihara_kf[s3] (or the protocol's fsspec package) on every worker")
 
 
 def gallery_extras(summary, job: ClipJob, scene) -> tuple[tuple[tuple[str, str, bytes], ...], dict]:
@@ -177,19 +250,26 @@ def gallery_extras(summary, job: ClipJob, scene) -> tuple[tuple[tuple[str, str, 
     return extras, {"card": {"frames": [int(f) for f in got.card_frames]}}
 
 
-def thumbnail(png: bytes, width: int) -> bytes | None:
+def thumbnail(png: bytes, width: int, rgb=None) -> bytes | None:
     """The sheet scaled to ``width`` as JPEG (None when the sheet is already that small).
 
     JPEG because a gallery of thousands of clips loads every thumbnail: a third
-    to a fifth of the PNG's size at this scale.
+    to a fifth of the PNG's size at this scale. ``rgb``: the sheet's pixels
+    ``(H, W, 3) uint8`` when the caller still has them (the PNG is lossless, so
+    the JPEG is the same bytes; decoding is skipped).
     """
     from PIL import Image  # Pillow: the render extra, heavy, on workers only
 
-    with Image.open(io.BytesIO(png)) as im:
-        if im.width <= width:
-            return None
-        height = max(1, round(im.height * width / im.width))
-        small = im.convert("RGB").resize((width, height), Image.Resampling.LANCZOS, reducing_gap=2.0)
+    if rgb is not None:
+        im = Image.fromarray(rgb, "RGB")
+    else:
+        with Image.open(io.BytesIO(png)) as opened:
+            opened.load()
+            im = opened.convert("RGB")
+    if im.width <= width:
+        return None
+    height = max(1, round(im.height * width / im.width))
+    small = im.resize((width, height), Image.Resampling.LANCZOS, reducing_gap=2.0)
     buf = io.BytesIO()
     small.save(buf, format="JPEG", quality=85, optimize=True)
     return buf.getvalue()

@@ -67,7 +67,7 @@ class ReadOptions:
                    max_bytes=max_bytes, max_frames=max_frames)
 
 
-def _stem_prefix_companions(motion: Path, suffix: str) -> list[Path]:
+def _stem_prefix_companions(motion: Path, suffix: str, names=None) -> list[Path]:
     """``A_B_C.amc`` → ``A_B_C.asf``, ``A_B.asf``, ``A.asf``, then the folder's only ``.asf``.
 
     CMU names clips ``SS_TT.amc`` beside ``SS.asf``; HDM05 names them
@@ -78,13 +78,16 @@ def _stem_prefix_companions(motion: Path, suffix: str) -> list[Path]:
     parts = motion.stem.split("_")
     out = [motion.with_name("_".join(parts[:k]) + suffix) for k in range(len(parts), 0, -1)
            if "_".join(parts[:k])]
-    try:
-        entries = [e for e in os.scandir(motion.parent or ".")
-                   if e.name.lower().endswith(suffix) and e.is_file()]
-    except OSError:
-        entries = []
+    if names is not None:  # the folder's file names from a listing (object storage), not the disk
+        entries = [n for n in names if n.lower().endswith(suffix)]
+    else:
+        try:
+            entries = [e.name for e in os.scandir(motion.parent or ".")
+                       if e.name.lower().endswith(suffix) and e.is_file()]
+        except OSError:
+            entries = []
     if len(entries) == 1:
-        only = motion.with_name(entries[0].name)
+        only = motion.with_name(entries[0])
         if only not in out:
             out.append(only)
     return out
@@ -101,8 +104,8 @@ class Format:
         is imported only when used.
     skeleton_suffix : suffix of the separate skeleton file the motion needs, or
         None when the motion carries its own.
-    companions : the companion-skeleton rule, ``(motion path, skeleton suffix) ->
-        candidate paths`` in lookup order (None when no skeleton is needed).
+    companions : the companion-skeleton rule, ``(motion path, skeleton suffix, folder names
+        or None) -> candidate paths`` in lookup order (None when no skeleton is needed).
     """
 
     suffix: str
@@ -110,7 +113,7 @@ class Format:
     module: str
     label: str = ""
     skeleton_suffix: str | None = None
-    companions: Callable[[Path, str], list[Path]] | None = None
+    companions: Callable[..., list[Path]] | None = None
 
     @property
     def needs_skeleton(self) -> bool:
@@ -187,12 +190,16 @@ def _check_skeleton_name(fmt: Format, motion_name, skeleton_name) -> None:
                          option="skeleton")
 
 
-def companion_skeletons(motion_path) -> list[Path]:
-    """Candidate skeleton paths for a motion file, in lookup order (``[]`` if it needs none)."""
+def companion_skeletons(motion_path, names=None) -> list[Path]:
+    """Candidate skeleton paths for a motion file, in lookup order (``[]`` if it needs none).
+
+    ``names``: the file names in the motion's folder, where they come from a listing
+    (object storage) rather than the disk.
+    """
     fmt = format_for(motion_path)
     if fmt.companions is None or fmt.skeleton_suffix is None:
         return []
-    return list(fmt.companions(Path(motion_path), fmt.skeleton_suffix))
+    return list(fmt.companions(Path(motion_path), fmt.skeleton_suffix, names))
 
 
 def motions_using(skeleton_path) -> list[Path]:

@@ -30,7 +30,7 @@ from ..model import Clip, Skeleton
 from ._text import (MAX_ANGLE_DEG, MAX_LENGTH_M, ReadLimitError, check_text, decode_line, normalise_newlines,
                     parse_number, read_file)
 from .asf import parse_asf, read_asf
-from .mapping import load_mapping
+from .mapping import as_user_mapping
 
 # Paths and companion skeletons are kaihara_kf.io's (read_motion, find_skeleton, companion_skeletons).
 __all__ = ["read_bytes", "read_asf", "read_amc", "parse_asf", "parse_amc", "DEFAULT_FPS"]
@@ -426,7 +426,7 @@ def read_bytes(data: bytes, name: str, skeleton: bytes | None, skeleton_name: st
     """Format-table entry for ``.amc``: the motion's and its skeleton's bytes → :class:`Clip`."""
     if skeleton is None:
         raise UsageError(f"{_base(name)}: an .amc motion needs its .asf skeleton; none was given")
-    mapping = load_mapping(options.mapping) if options.mapping else None
+    mapping = as_user_mapping(options.mapping)
     notes: list[str] = []
     sk = parse_asf(skeleton, skeleton_name or "<asf>", mapping=mapping, warnings=notes)
     clip = parse_amc(data, name, sk, fps=options.fps, max_frames=options.max_frames)

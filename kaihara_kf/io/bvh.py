@@ -37,7 +37,7 @@ from . import ReadOptions
 from ._bvh_hierarchy import parse_hierarchy
 from ._bvh_motion import FRAME_TIME_LINE, parse_motion
 from ._text import MAX_ANGLE_DEG, MAX_LENGTH_M, check_text, decode_text, normalise_newlines, read_file, strip_bom
-from .mapping import MappingResult, landmarks_for_bvh, load_mapping
+from .mapping import MappingResult, as_user_mapping, landmarks_for_bvh
 from .rig import NOT_UPRIGHT
 
 __all__ = ["read", "read_bytes", "parse", "ParsedBvh", "UNITS", "parse_unit", "guess_unit", "rest_positions"]
@@ -329,7 +329,7 @@ def read_bytes(raw: bytes, name: str, skeleton: bytes | None = None, skeleton_na
     warnings = list(notes)
     name = _base(path)
 
-    user = load_mapping(options.mapping) if options.mapping else None
+    user = as_user_mapping(options.mapping)
 
     # Translation channels replace the OFFSET on their axes (see module doc).
     offsets = parsed.offsets.copy()

@@ -47,6 +47,8 @@ __all__ = [
     "choose",
     "resolve_landmarks",
     "load_mapping",
+    "parse_mapping",
+    "as_user_mapping",
     "landmarks_for_asf",
     "landmarks_for_bvh",
 ]
@@ -358,13 +360,11 @@ def landmarks_for_bvh(names, parents, rest=None, user: UserMapping | None = None
 
 
 def load_mapping(path) -> UserMapping:
-    """Parse a TOML mapping file (format: ``examples/mapping.example.toml``).
+    """Read and parse a TOML mapping file (format: ``examples/mapping.example.toml``).
 
     Keys: ``family`` (a built-in family to start from), ``unit``, ``up`` and a
     ``[landmarks]`` table of landmark = "spec" or ["spec", ...] (first found wins).
     """
-    import tomllib
-
     from ..errors import UsageError
     from ._text import read_bounded  # regular files only: a FIFO given as a mapping must not block
 
@@ -373,6 +373,26 @@ def load_mapping(path) -> UserMapping:
         raw = read_bounded(p, "mapping", error=MappingError)
     except UsageError as exc:  # missing, or a FIFO, device or directory
         raise MappingError(p, None, f"cannot read mapping file: {str(exc).split(': ', 1)[-1]}") from None
+    return parse_mapping(raw, str(p))
+
+
+def as_user_mapping(value) -> UserMapping | None:
+    """What a reader's ``mapping`` option may hold, as a :class:`UserMapping`.
+
+    None; a parsed :class:`UserMapping` (the archive parses the file once on the
+    client and ships it, so a worker never opens a path of the client's machine);
+    or a path, read here (the command line's ``--mapping``).
+    """
+    if value is None or isinstance(value, UserMapping):
+        return value
+    return load_mapping(value)
+
+
+def parse_mapping(raw: bytes, name: str) -> UserMapping:
+    """Parse a mapping file's bytes; ``name`` is how messages name the file (and ``UserMapping.path``)."""
+    import tomllib
+
+    p = name
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:
