@@ -29,7 +29,7 @@ from .errors import KaiharaError, UsageError
 from .io import formats_text, is_motion
 from .io.export import write_features, write_positions
 from .options import (OPTIONS, SERVICE_GRACE_S, SERVICE_MAX_FRAMES, SERVICE_MAX_UPLOAD_BYTES, SERVICE_TIMEOUT_S,
-                      SETTINGS_GROUPS, check_option, describe)
+                      SETTINGS_GROUPS, check_option, describe, option)
 from .pipeline import analyze, keyframes_report, load_clip, run_features, run_kinematics, summarize, write_summary
 from .resources import assets_dir
 
@@ -265,24 +265,30 @@ def _add_archive(sub) -> None:
                        description="Summarise every clip under SRC into OUT. The reader and selection "
                                    "options apply to every clip; a kaihara.toml in a folder of SRC sets "
                                    "them (same names, e.g. unit = \"cm\") for that folder and below, "
-                                   "the nearest file winning.")
+                                   "the nearest file winning. SRC and OUT may be URLs of object storage "
+                                   "(s3://bucket/prefix, with the s3 extra).")
     p.add_argument("src", metavar="SRC")
     p.add_argument("out", metavar="OUT")
     p.add_argument("--force", action="store_true", help="redo clips that are up to date")
     # The run's own flags (workers, scheduler, limits), the scene and backend, then the
     # reader and selection options for every clip (kaihara.toml overrides them per folder).
-    add_options(p, ("run",), names=("scene", "backend"))
+    add_options(p, ("run",), names=("scene", "backend"), exclude=("storage_option",))
     add_options(p, SETTINGS_GROUPS)
+    store = option("storage_option")  # repeatable, so not through add_options
+    p.add_argument(store.flag, dest=store.name, action="append", default=[], metavar=store.metavar,
+                   help=store.help_text())
 
 
 def _cmd_archive(args) -> int:
     from .archive import ArchiveInterrupted, run_archive  # the archive shell: see the module docstring
+    from .archive.storage import parse_storage_options
 
     try:
         result = run_archive(args.src, args.out, workers=args.workers, scheduler=args.scheduler,
                              scene=args.scene, force=args.force, backend=args.backend,
                              options=option_values(args, SETTINGS_GROUPS), timeout_s=args.timeout,
-                             max_bytes=int(args.max_mb * 1024 * 1024), max_frames=args.max_frames)
+                             max_bytes=int(args.max_mb * 1024 * 1024), max_frames=args.max_frames,
+                             storage_options=parse_storage_options(args.storage_option))
     except ArchiveInterrupted as exc:
         return _interrupted(args, f"interrupted {exc}")
     _report_failures(result)

@@ -247,6 +247,11 @@ OPTIONS: tuple[Option, ...] = (
            minimum=1e-6, default=ARCHIVE_MAX_BYTES / (1024 * 1024), shells=_CLI_ONLY),
     Option("max_frames", "int", "run", "most frames a clip may have, checked while reading (default {default:,})",
            "N", minimum=1, default=ARCHIVE_MAX_FRAMES, shells=_CLI_ONLY),
+    # SRC and OUT as URLs of object storage (s3://...): fsspec's options, repeatable, never shown.
+    Option("storage_option", "str", "run", "an fsspec storage option for SRC and OUT URLs, e.g. "
+           "endpoint_url=http://127.0.0.1:9000 or client_kwargs.region_name=eu-west-1 (repeatable; "
+           "credentials are better left to the environment or the store's config files)", "KEY=VALUE",
+           shells=_CLI_ONLY),
 )
 
 _BY_NAME = {o.name: o for o in OPTIONS}

@@ -323,6 +323,8 @@ class Summary:
     analysis: Analysis
     png: bytes
     sidecar: dict
+    #: (H, W, 3) uint8, the sheet's pixels (the archive scales its thumbnail from them), or None.
+    rgb: np.ndarray | None = None
 
     def _repr_png_(self) -> bytes:
         """Jupyter shows a summary as its sheet."""
@@ -367,7 +369,7 @@ def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout:
         image={"width": result.size[0], "height": result.size[1], "format": "png"},
         tiles=[{"frame": t.frame, "row": t.row, "box": list(t.box)} for t in result.tiles],
     )
-    return Summary(analysis=analysis, png=result.png, sidecar=sidecar)
+    return Summary(analysis=analysis, png=result.png, sidecar=sidecar, rgb=result.rgb)
 
 
 def summarize(motion: PathLike, skeleton: PathLike | None = None, *, fps: float | None = None,

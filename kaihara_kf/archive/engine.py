@@ -104,7 +104,12 @@ def run_jobs(items, finished, *, load, workers=None, scheduler=None, scene=None,
     t0 = time.perf_counter()
     cluster = client = None
     interrupted = False
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+    # Dask's statistical profiler samples every worker thread's stack 100 times a second:
+    # about a fifth of a rendering worker's CPU (measured with bench_archive.py), for a
+    # dashboard nobody opens here. Local workers inherit this config from their nannies;
+    # external workers are told in the README (DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED).
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                          "distributed.worker.profile.enabled": False}):
         try:
             with _HeldStop():  # a stop during the start is delivered once the cluster is whole
                 if scheduler:

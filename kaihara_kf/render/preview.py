@@ -51,6 +51,8 @@ PREVIEW_MAX_FRAMES = 40
 PREVIEW_FRAME_MS = 100
 PREVIEW_HEIGHT = 168
 PREVIEW_WIDTH = 224
+#: libwebp's effort (0 fastest .. 6 smallest) for the preview; see preview_webp.
+PREVIEW_WEBP_METHOD = 2
 
 
 @dataclass(frozen=True)
@@ -169,6 +171,8 @@ def preview_webp(analysis: Analysis, *, renderer: Renderer, scene: Scene) -> byt
     composed = compose_tiles(plan, render_tiles(plan, sc, renderer), sc)
     images = [Image.fromarray(np.ascontiguousarray(composed.tile(t)), "RGB") for t in range(len(frames))]
     buf = io.BytesIO()
+    # method 2, not libwebp's default 4: the same frames and quality setting, about half
+    # the encoding time for ~4 % more bytes (the encoder was a third of the preview's cost).
     images[0].save(buf, format="WEBP", save_all=True, append_images=images[1:], duration=PREVIEW_FRAME_MS,
-                   loop=0, quality=70, method=4, minimize_size=False)
+                   loop=0, quality=70, method=PREVIEW_WEBP_METHOD, minimize_size=False)
     return buf.getvalue()

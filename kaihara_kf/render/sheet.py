@@ -140,6 +140,8 @@ class SheetResult:
         sums camera = plan, compose_total = compose + layout + draw + png).
     spans : tuple
         Overlay: each pose's horizontal pixel extent ``(x0, x1)`` in the overlay image.
+    rgb : (H, W, 3) uint8
+        The pixels the PNG holds (a caller scaling the sheet down need not decode it).
     """
 
     png: bytes
@@ -149,6 +151,7 @@ class SheetResult:
     tiles: tuple
     timings: dict
     spans: tuple = ()
+    rgb: np.ndarray | None = field(default=None, repr=False)
 
 
 def render_sheet(inp: SheetInput, scene: Scene, *, layout: str | None = None, view="auto",
@@ -179,4 +182,4 @@ def render_sheet(inp: SheetInput, scene: Scene, *, layout: str | None = None, vi
     timings = dict(zip(("plan", "render", "compose", "layout", "draw", "png"), np.diff(clock).tolist()))
     timings.update(camera=timings["plan"], compose_total=clock[-1] - clock[2], passes=rendered.passes)
     return SheetResult(png=png, size=page.size, layout=layout, camera=plan.describe(), tiles=tiles,
-                       timings=timings, spans=plan.spans)
+                       timings=timings, spans=plan.spans, rgb=rgb)
