@@ -247,3 +247,40 @@ def test_messages_about_storage_never_carry_a_secret(monkeypatch):
     assert parse_storage_options(["a.b=1", "c=text", "d=true"]) == {"a": {"b": 1}, "c": "text", "d": True}
     with pytest.raises(Exception, match="credentials in the URL"):
         parse_location("s3://AKIA:hunter2@bucket/x")
+
+
+def test_discovery_in_a_store_follows_the_disk_rules(cmu_dir):
+    """A listing: hidden names noted, OUT inside SRC not walked, companions found, settings kept inside SRC."""
+    import fsspec
+
+    from kaihara_kf.archive.discover import discover_objects
+    from kaihara_kf.archive.storage import parse_location
+    from kaihara_kf.errors import UsageError
+
+    fs = fsspec.filesystem("memory")
+    root = f"/kk-{secrets.token_hex(4)}"
+    fs.pipe_file(f"{root}/src/09/09.asf", (cmu_dir / "09.asf").read_bytes())
+    fs.pipe_file(f"{root}/src/09/09_06.amc", b"amc")
+    fs.pipe_file(f"{root}/src/lonely/77_01.amc", b"amc")
+    fs.pipe_file(f"{root}/src/.cache/x.amc", b"amc")
+    fs.pipe_file(f"{root}/src/out/old/01_01.amc", b"amc")  # OUT inside SRC
+    src = parse_location(f"memory://{root}/src")
+    found = discover_objects(src, src.list_files(), exclude="out")
+    by = {c.source: c for c in found.clips}
+    assert sorted(by) == ["09/09_06.amc", "lonely/77_01.amc"]
+    assert by["09/09_06.amc"].skeleton == "09/09.asf"
+    assert by["09/09_06.amc"].motion_id is None  # no ETag in this store: the client hashes the bytes
+    assert by["lonely/77_01.amc"].skeleton is None
+    assert by["lonely/77_01.amc"].skeleton_error.startswith("77_01.amc: no skeleton: tried 77_01.asf, 77.asf")
+    assert any("OUT lies inside SRC" in n for n in found.notes)
+    assert any("'.' skipped: .cache/" in n for n in found.notes)
+
+    fs.pipe_file(f"{root}/src/09/kaihara.toml", b'mapping = "../../elsewhere.toml"\n')
+    with pytest.raises(UsageError, match=r"09/kaihara.toml: mapping: '../../elsewhere.toml' leaves SRC"):
+        discover_objects(src, src.list_files(), exclude="out")
+    fs.pipe_file(f"{root}/src/09/kaihara.toml", b'mapping = "m.toml"\nfps = 60\n')
+    fs.pipe_file(f"{root}/src/09/m.toml", MAPPING.encode())
+    clip = next(c for c in discover_objects(src, src.list_files(), exclude="out").clips if c.source.startswith("09"))
+    assert clip.settings.options.fps == 60 and clip.settings.options.mapping.landmarks["lhand"] == ("lhumerus",)
+    assert clip.settings.options.mapping.path == "09/m.toml"
+    fs.rm(root, recursive=True)

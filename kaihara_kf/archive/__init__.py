@@ -9,11 +9,14 @@ and ``OUT/index.html`` (a static gallery that works from the file system).
 The package, along its seams:
 
 ======================  =========================================================
-:mod:`.discover`        what under SRC is read (regular files inside SRC only), bounded reads
-:mod:`.settings`        command-line options and per-folder ``kaihara.toml``
+:mod:`.discover`        what under SRC is read (regular files inside SRC only, or a store's listing), bounded reads
+:mod:`.settings`        command-line options and per-folder ``kaihara.toml`` (mappings parsed once, here)
 :mod:`.task`            the worker's job: bytes in (``pipeline.summarize_bytes``), :class:`ClipResult` out
 :mod:`.engine`          Dask: one clip per worker thread, retries alone, per-clip timeout, quiet stops
-:mod:`.outputs`         a clip's files as one group; the sweep of a killed run's temp files
+:mod:`.places`          SRC and OUT: a local folder or object storage, behind one interface each
+:mod:`.storage`         fsspec locations (``s3://...``), bounded reads, secrets kept out of messages
+:mod:`.objects`         OUT in object storage: lease lock, journal parts, the sidecar put last
+:mod:`.outputs`         a clip's files as one group on disk; the sweep of a killed run's temp files
 :mod:`.manifest`        :class:`ManifestRecord`, ``manifest.jsonl`` and its journal
 :mod:`.progress`        the bar / plain progress lines
 :mod:`.gallery`         ``index.html`` (:func:`write_gallery`, the one entry point)
@@ -22,21 +25,26 @@ The package, along its seams:
 
 How it stays cheap and safe:
 
-* Each clip's **hash** is sha256 over the motion bytes, the skeleton bytes, the
-  render options, the clip's reader/selection options and ``kaihara_kf.__version__``.
+* Each clip's **hash** is sha256 over the motion bytes, the skeleton bytes (in
+  object storage: their ETags and sizes, :mod:`.places`), the render options, the
+  clip's reader/selection options and ``kaihara_kf.__version__``.
   A clip whose previous record has the same hash, status ok and existing outputs is
   *skipped*; a clip that failed on bad input with the same hash is not retried (it
   would fail the same way). A run with nothing to do never starts Dask.
-* This process writes every output; each finished clip's files are written as a
-  group (sidecar last) and then appended to ``OUT/.manifest-journal.jsonl``, so a
-  run killed with ``kill -9`` loses at most the clips in flight; the next run
-  removes its temporary files and finishes the rest. ``manifest.jsonl`` and
-  ``index.html`` are rewritten (atomically) at the end of every run.
-* Workers get the clip's *bytes*, not its path, and return the image and sidecar,
-  so an external Dask cluster needs no shared file system. A bad clip is a
-  ``failed`` record with its one-line message; a clip that kills its worker or runs
-  past ``--timeout`` fails alone.
-* ``OUT/.archive.lock`` (flock) keeps two runs from writing one OUT at once.
+* OUT on disk: this process writes every output; each finished clip's files are
+  written as a group (sidecar last) and then appended to
+  ``OUT/.manifest-journal.jsonl``, so a run killed with ``kill -9`` loses at most
+  the clips in flight; the next run removes its temporary files and finishes the
+  rest. ``manifest.jsonl`` and ``index.html`` are rewritten (atomically) at the end
+  of every run. OUT in object storage: the workers write each clip's files (sidecar
+  last), the journal goes in parts (:mod:`.objects`).
+* Workers get the clip's *bytes* (or, SRC in object storage, read it there), never a
+  path of the client's machine: mappings travel parsed, the scene resolved, so an
+  external Dask cluster needs no shared file system. A bad clip is a ``failed``
+  record with its one-line message; a clip that kills its worker or runs past
+  ``--timeout`` fails alone.
+* ``OUT/.archive.lock`` (flock on disk, a lease object in a store) keeps two runs
+  from writing one OUT at once.
 * Local workers are single-threaded processes, one per core, llvmpipe's threads
   shared out between them; each keeps one renderer (one GL context) for all its clips.
 

@@ -276,9 +276,11 @@ def discover_objects(src, listing: dict[str, dict], *, exclude: str | None = Non
         notes.append(f"{len(hidden)} name(s) starting with '.' skipped: {shown} "
                      f"(rename them without the leading '.' to archive them)")
 
-    def ident(rel: str) -> str:
+    def ident(rel: str) -> str | None:
+        """"TAG SIZE" from the listing; None where the store gives no tag (then the bytes are hashed)."""
         info = files[rel]
-        return f"{object_tag(info)} {info.get('size')}"
+        tag = object_tag(info)
+        return None if tag is None else f"{tag} {info.get('size')}"
 
     folder_names: dict[str, list[str]] = {}
     for rel in files:

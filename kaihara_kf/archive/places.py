@@ -131,12 +131,11 @@ class ObjectSrc:
         """ETag and size from the listing (an object the store gives no tag for is read and hashed)."""
         if clip.motion_size is not None and clip.motion_size > limit:
             raise Unreadable(too_big_message(clip.source, clip.motion_size, limit))
-        motion = clip.motion_id.encode() if clip.motion_id and not clip.motion_id.startswith("None") \
-            else self._digest(clip.motion, limit, clip.source)
+        motion = clip.motion_id.encode() if clip.motion_id else self._digest(clip.motion, limit, clip.source)
         skeleton = None
         if isinstance(clip.skeleton, str):
-            skeleton = clip.skeleton_id.encode() if clip.skeleton_id and not clip.skeleton_id.startswith("None") \
-                else self._digest(clip.skeleton, limit, clip.skeleton)
+            skeleton = clip.skeleton_id.encode() if clip.skeleton_id else self._digest(clip.skeleton, limit,
+                                                                                       clip.skeleton)
         elif clip.skeleton is not None:  # a local skeleton named on the command line
             skeleton = read_bounded(clip.skeleton, limit, str(clip.skeleton))
         return motion, skeleton
