@@ -109,7 +109,8 @@ def run_jobs(items, finished, *, load, workers=None, scheduler=None, scene=None,
     # dashboard nobody opens here. Local workers inherit this config from their nannies;
     # external workers are told in the README (DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED).
     with dask.config.set({"distributed.scheduler.allowed-failures": 0,
-                          "distributed.worker.profile.enabled": False}):
+                          "distributed.worker.profile.enabled": False,
+                          "distributed.nanny.pre-spawn-environ": _worker_environ(dask)}):
         try:
             with _HeldStop():  # a stop during the start is delivered once the cluster is whole
                 if scheduler:
@@ -135,6 +136,24 @@ def run_jobs(items, finished, *, load, workers=None, scheduler=None, scene=None,
                 client.close()
             if cluster is not None:
                 cluster.close()
+
+
+#: glibc's largest dynamic mmap threshold (32 MiB), fixed for worker processes; see _worker_environ.
+WORKER_MMAP_THRESHOLD = 32 * 1024 * 1024
+
+
+def _worker_environ(dask) -> dict:
+    """Dask's environment for new worker processes, plus ``MALLOC_MMAP_THRESHOLD_``.
+
+    Dask spawns workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which also stops glibc
+    from raising its mmap threshold: every array over 128 KiB (atlases, composites,
+    PNG rows) is then a fresh mmap, page-faulted and zeroed again, and a worker spent
+    ~30 % more CPU per clip than the same loop in a plain process (measured in-worker,
+    README "On a cluster"). A fixed 32 MiB threshold keeps those arrays in the heap.
+    """
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
+    environ.setdefault("MALLOC_MMAP_THRESHOLD_", WORKER_MMAP_THRESHOLD)
+    return environ
 
 
 class _HeldStop:

@@ -279,8 +279,7 @@ class ObjectOut:
         return self.loc.url()
 
     def prepare(self) -> None:
-        self.listed = self.loc.list_files()
-        self.listing = set(self.listed)
+        self.loc.fs()  # fsspec and the protocol's package load now: a missing one fails before any work
 
     def lock(self):
         from .objects import LeaseLock
@@ -291,7 +290,9 @@ class ObjectOut:
     def previous(self) -> dict:
         from .objects import previous_object_records
 
-        prev, self.parts = previous_object_records(self.loc, self.listed)
+        listed = self.loc.list_files()  # once, under the lock: what this run starts from
+        self.listing = set(listed)
+        prev, self.parts = previous_object_records(self.loc, listed)
         return prev
 
     def sweep(self, src, clips, prev) -> None:

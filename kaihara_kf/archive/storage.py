@@ -173,6 +173,7 @@ class Location:
         """Every object below the root: ``{rel: info}`` (fsspec's info: size, ETag ...)."""
         fs = self.fs()
         try:
+            fs.invalidate_cache(self.root)  # workers (other processes) wrote since: list afresh
             found = fs.find(self.root, detail=True, withdirs=False)
         except FileNotFoundError:
             return {}
