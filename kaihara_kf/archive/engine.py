@@ -148,7 +148,7 @@ def _worker_environ(dask) -> dict:
     Dask spawns workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which also stops glibc
     from raising its mmap threshold: every array over 128 KiB (atlases, composites,
     PNG rows) is then a fresh mmap, page-faulted and zeroed again, and a worker spent
-    ~30 % more CPU per clip than the same loop in a plain process (measured in-worker,
+    30-60 % more CPU per clip than the same loop in a plain process (measured in-worker,
     README "On a cluster"). A fixed 32 MiB threshold keeps those arrays in the heap.
     """
     environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
