@@ -275,6 +275,11 @@ OPTIONS: tuple[Option, ...] = (
            "(e.g. subjects/02/02_01.amc) or its name when only one clip has it", "CLIP", shells=("cli",)),
     Option("tag", "choice", "search", "keep clips that have this tag (repeat for several: all must hold)",
            choices=_tags, shells=("cli",)),
+    # SRC and OUT as URLs of object storage (s3://...): fsspec's options, repeatable, never shown.
+    Option("storage_option", "str", "run", "an fsspec storage option for SRC and OUT URLs, e.g. "
+           "endpoint_url=http://127.0.0.1:9000 or client_kwargs.region_name=eu-west-1 (repeatable; "
+           "credentials are better left to the environment or the store's config files)", "KEY=VALUE",
+           shells=_CLI_ONLY),
 )
 
 _BY_NAME = {o.name: o for o in OPTIONS}

@@ -329,6 +329,8 @@ class Summary:
     analysis: Analysis
     png: bytes
     sidecar: dict
+    #: (H, W, 3) uint8, the sheet's pixels (the archive scales its thumbnail from them), or None.
+    rgb: np.ndarray | None = None
 
     def _repr_png_(self) -> bytes:
         """Jupyter shows a summary as its sheet."""
@@ -377,7 +379,7 @@ def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout:
         tiles=[_tile_record(t, result.motion) for t in result.tiles],
         motion=result.motion,
     )
-    return Summary(analysis=analysis, png=result.png, sidecar=sidecar)
+    return Summary(analysis=analysis, png=result.png, sidecar=sidecar, rgb=result.rgb)
 
 
 def _tile_record(tile, motion: dict) -> dict:

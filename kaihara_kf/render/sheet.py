@@ -155,6 +155,8 @@ class SheetResult:
         Overlay: each pose's horizontal pixel extent ``(x0, x1)`` in the overlay image.
     motion : dict
         :meth:`kaihara_kf.render.cues.SheetCues.describe`: which cues were drawn.
+    rgb : (H, W, 3) uint8
+        The pixels the PNG holds (a caller scaling the sheet down need not decode it).
     """
 
     png: bytes
@@ -165,6 +167,7 @@ class SheetResult:
     timings: dict
     spans: tuple = ()
     motion: dict = field(default_factory=dict)
+    rgb: np.ndarray | None = field(default=None, repr=False)
 
 
 def render_sheet(inp: SheetInput, scene: Scene, *, layout: str | None = None, view="auto",
@@ -230,7 +233,7 @@ def render_sheet(inp: SheetInput, scene: Scene, *, layout: str | None = None, vi
     if under is not None:
         tiles = _with_cues(tiles, page, cues, ghost_figs)
     return SheetResult(png=png, size=page.size, layout=layout, camera=plan.describe(), tiles=tiles,
-                       timings=timings, spans=plan.spans, motion=cues.describe())
+                       timings=timings, spans=plan.spans, motion=cues.describe(), rgb=rgb)
 
 
 def _with_cues(tiles: tuple, page, cues: SheetCues, ghosts) -> tuple:
