@@ -563,6 +563,9 @@ def test_clip_page_lists_the_most_similar_clips_with_their_cards(site, browser):
     index = build_index(ok)
     walk = next(r for r in ok if r["clip"] == WEIRD)
     browser.goto((site["out"] / gallery.clip_page_path(walk)).as_uri())
+    # The similar cards are lazy images below the sheet: scrolled to, they load (and
+    # images_loaded waits for them); before, whether Chromium had fetched them yet was a race.
+    browser.js("document.querySelector('ol.similar').scrollIntoView()")
     browser.images_loaded()
     info = browser.js("""(() => ({
         tags: Array.from(document.querySelectorAll('ul.tags li')).map(li => li.textContent),
