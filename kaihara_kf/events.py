@@ -7,11 +7,16 @@ from the positions and features, every kind by one stated rule:
 =============  ================================================================
 kind           rule
 =============  ================================================================
-touchdown      a foot (lowest of foot and toes) or hand comes within
-liftoff        ``foot_on_m`` / ``hand_on_m`` of the floor, or leaves it by
-               ``foot_off_m`` / ``hand_off_m`` (hysteresis)
-apex           the highest point of the hips in a flight phase (nothing touches
-               the floor; phases at the clip's ends are not flights)
+touchdown      a foot or hand starts / stops touching the floor: the one contact
+liftoff        rule of :mod:`kaihara_kf.content.contact` (the local floor under the
+               feet; a foot within ``foot_on_m`` of it and slower than
+               ``foot_slow_m_s``, off above ``foot_off_m`` or faster than
+               ``foot_fast_m_s``; a hand within ``hand_on_m``, off above
+               ``hand_off_m``)
+apex           the highest point of the hips in a flight phase: nothing touches
+               the floor, between two contacts, and the pelvis falls freely
+               (``flight_low_g`` to ``flight_high_g``), the same flights the
+               content tags count
 crouch         the lowest point of the hips before a take-off and after a landing
                (searched back to the previous landing, forward to the next
                take-off, at most ``crouch_window_s``), and of every phase with the
@@ -26,21 +31,24 @@ pass           a hand crosses the body plane, toes cross the other leg's plane
 raise, lower   a hand goes above / below the chest plane (±``pass_m``)
 =============  ================================================================
 
-Every state (touching, in flight, in front, above) is a hysteresis between two
-thresholds and must last ``min_phase_s`` to count: sensor noise near a threshold makes
-no burst of events. The thresholds are physical quantities stated a priori (a foot
-sole's height, a few centimetres of clearance); they were not tuned to the keyframes
-any selection chooses (:class:`Thresholds`). Everything is vectorised over frames
-(runs and windows are reduced with ``ufunc.reduceat``, not looped over).
+Every state (touching, in front, above) is a hysteresis between two thresholds and
+must last ``min_phase_s`` to count: sensor noise near a threshold makes no burst of
+events. The thresholds are physical quantities stated a priori (a foot sole's height, a
+few centimetres of clearance, a foot slower than a walk, free fall within ±50 %); they
+were not tuned to the keyframes any selection chooses (:class:`Thresholds`; the contact
+and flight constants default to :data:`kaihara_kf.content.contact.CONTACT_RULE`, which
+the content tags read too). Everything is vectorised over frames (runs and windows are
+reduced with ``ufunc.reduceat``, not looped over).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Mapping
 
 import numpy as np
 
+from .content.contact import CONTACT_RULE, LIMBS, ContactRule, debounce, detect_support, hysteresis, true_runs
 from .features import FEATURE_NAMES
 from .model import FeatureMatrix, Poses
 
@@ -72,74 +80,54 @@ class Event:
 
 @dataclass(frozen=True)
 class Thresholds:
-    """The detector's constants (metres, seconds); see the module docstring for their use."""
+    """The detector's constants (metres, m/s, seconds, g); see the module docstring for their use.
 
-    foot_on_m: float = 0.05
-    foot_off_m: float = 0.08
-    hand_on_m: float = 0.10
-    hand_off_m: float = 0.14
+    The contact and flight constants default to the shared rule's
+    (:data:`kaihara_kf.content.contact.CONTACT_RULE`); :attr:`contact` hands them to it.
+    """
+
+    foot_on_m: float = CONTACT_RULE.foot_on_m
+    foot_off_m: float = CONTACT_RULE.foot_off_m
+    foot_slow_m_s: float = CONTACT_RULE.foot_slow_m_s
+    foot_fast_m_s: float = CONTACT_RULE.foot_fast_m_s
+    hand_on_m: float = CONTACT_RULE.hand_on_m
+    hand_off_m: float = CONTACT_RULE.hand_off_m
     pass_m: float = 0.03
-    min_phase_s: float = 0.05
+    min_phase_s: float = CONTACT_RULE.min_phase_s
+    flight_low_g: float = CONTACT_RULE.flight_low_g
+    flight_high_g: float = CONTACT_RULE.flight_high_g
     crouch_drop_m: float = 0.12
     dip_m: float = 0.03
     onset_fraction: float = 0.1
     crouch_window_s: float = 1.5
+    #: Features only (:func:`detect_feature_events`): height above one floor is all there is,
+    #: and a low swing foot is told from a planted one by a tighter band alone.
+    height_only_foot_on_m: float = 0.05
+    height_only_foot_off_m: float = 0.08
+
+    @property
+    def contact(self) -> ContactRule:
+        """The contact and flight constants, as :mod:`kaihara_kf.content.contact` takes them."""
+        return ContactRule(**{f.name: getattr(self, f.name) for f in fields(ContactRule)})
 
 
 DEFAULT_THRESHOLDS = Thresholds()
 
-_LIMBS = ("lfoot", "rfoot", "lhand", "rhand")
 # (feature, limb, kind when it goes positive, kind when it goes negative)
 _SIGNED = (("ltoes_front_of_rleg", "lfoot", "pass", "pass"), ("rtoes_front_of_lleg", "rfoot", "pass", "pass"),
            ("lhand_front_of_body", "lhand", "pass", "pass"), ("rhand_front_of_body", "rhand", "pass", "pass"),
            ("lhand_above_chest", "lhand", "raise", "lower"), ("rhand_above_chest", "rhand", "raise", "lower"))
 
 
-# --- states ----------------------------------------------------------------------
+# --- states (the shared rule's helpers, under the names this module's tests know) --
 
-
-def _hysteresis(signal: np.ndarray, low: float, high: float) -> np.ndarray:
-    """Boolean state 'below': on under ``low``, off above ``high``, else as before.
-
-    Before the first decisive sample the state is the side of the band's middle.
-    """
-    n = signal.size
-    decided = (signal < low) | (signal > high)
-    last = np.maximum.accumulate(np.where(decided, np.arange(n), -1))  # last decisive sample
-    first_state = bool(signal[0] < (low + high) / 2) if n else False
-    return np.where(last >= 0, signal[np.maximum(last, 0)] < low, first_state)
-
-
-def _debounce(state: np.ndarray, min_len: int) -> np.ndarray:
-    """Runs shorter than ``min_len`` frames (not at the clip's ends) take the state before them.
-
-    A short run merges into the last run before it that is kept (long enough, or the
-    first): the result of merging runs left to right one at a time, computed at once.
-    """
-    if min_len <= 1 or state.size == 0:
-        return state
-    change = np.flatnonzero(np.diff(state.astype(np.int8))) + 1
-    starts = np.concatenate(([0], change))
-    stops = np.concatenate((change, [state.size]))
-    keep = (stops - starts >= min_len)
-    keep[0] = keep[-1] = True
-    source = np.maximum.accumulate(np.where(keep, np.arange(starts.size), 0))
-    return np.repeat(state[starts][source], stops - starts)
+_hysteresis = hysteresis
+_debounce = debounce
 
 
 def _transitions(state: np.ndarray):
     d = np.diff(state.astype(np.int8))
     return np.flatnonzero(d == 1) + 1, np.flatnonzero(d == -1) + 1
-
-
-def _runs(state: np.ndarray):
-    """``(starts, stops)`` of every run of True, as arrays, runs touching the ends included."""
-    starts, stops = _transitions(state)
-    if state.size and state[0]:
-        starts = np.concatenate(([0], starts))
-    if state.size and state[-1]:
-        stops = np.concatenate((stops, [state.size]))
-    return starts.astype(np.int64), stops.astype(np.int64)
 
 
 # --- windows ---------------------------------------------------------------------
@@ -177,27 +165,12 @@ def _last_at_least(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, level: np.ndar
 # --- detection -------------------------------------------------------------------
 
 
-def _contact_events(heights: Mapping[str, np.ndarray], th: Thresholds, min_len: int, n: int):
-    touching_any = np.zeros(n, dtype=bool)
-    found = []
-    for what in _LIMBS:
-        if what not in heights:
-            continue
-        on, off = (th.foot_on_m, th.foot_off_m) if what.endswith("foot") else (th.hand_on_m, th.hand_off_m)
-        touching = _debounce(_hysteresis(heights[what], on, off), min_len)
-        touching_any |= touching
-        down, up = _transitions(touching)
-        found += [(down, "touchdown", what), (up, "liftoff", what)]
-    return found, touching_any
-
-
-def _crouch_events(root: np.ndarray, flight: np.ndarray, th: Thresholds, fps: float, min_len: int):
-    """Crouch and crouch-start frames: around each flight and in every low phase of the hips."""
+def _crouch_events(root: np.ndarray, flights: np.ndarray, th: Thresholds, fps: float, min_len: int):
+    """Crouch and crouch-start frames: around each flight (``(R, 2)``, between two contacts)
+    and in every low phase of the hips."""
     n = root.size
     reach = max(min_len, int(round(th.crouch_window_s * fps)))
-    starts, stops = _runs(flight)
-    inner = (starts > 0) & (stops < n)
-    take_off, landing = starts[inner], stops[inner]  # flight is [take_off, landing)
+    take_off, landing = flights[:, 0], flights[:, 1]  # flight is [take_off, landing)
     prev_landing = np.concatenate(([0], landing))[:landing.size]
     next_take_off = np.concatenate((take_off[1:], [n]))
     # Before each take-off (back to the previous landing), after each landing (to the next take-off).
@@ -206,7 +179,7 @@ def _crouch_events(root: np.ndarray, flight: np.ndarray, th: Thresholds, fps: fl
     post_hi = np.minimum(next_take_off, landing + reach)
     post_low = _window_arg(root, landing, np.maximum(post_hi, landing + 1), largest=False)
     # Low phases of the hips with no flight about them (a squat, a bend down).
-    low_lo, low_hi = _runs(_debounce(root < np.median(root) - th.crouch_drop_m, min_len))
+    low_lo, low_hi = true_runs(_debounce(root < np.median(root) - th.crouch_drop_m, min_len))
     deep = _window_arg(root, low_lo, low_hi, largest=False)
     prev_low_end = np.concatenate(([0], low_hi))[:low_hi.size]
     # A dip after a landing starts at the landing at the earliest (falling from the apex is no crouch).
@@ -242,16 +215,19 @@ def _signed_events(signed: Mapping[str, np.ndarray], th: Thresholds, min_len: in
     return found
 
 
-def _events(fps: float, n: int, heights, signed, root, th: Thresholds) -> list[Event]:
+def _events(fps: float, n: int, contact: Mapping[str, np.ndarray], signed, root, flights,
+            th: Thresholds) -> list[Event]:
+    """Events from per-limb contact states ``{limb: (F,) bool}``, the signed features, the
+    hips' height (None: no apex or crouch) and the flight phases ``(R, 2)``."""
     min_len = max(1, int(round(th.min_phase_s * fps)))
-    found, touching_any = _contact_events(heights, th, min_len, n)
+    found = []
+    for what, touching in contact.items():
+        down, up = _transitions(touching)
+        found += [(down, "touchdown", what), (up, "liftoff", what)]
     found += _signed_events(signed, th, min_len)
     if root is not None and n:
-        flight = _debounce(~touching_any, min_len)
-        starts, stops = _runs(flight)
-        inner = (starts > 0) & (stops < n) & (stops - starts >= min_len)
-        found.append((_window_arg(root, starts[inner], stops[inner], largest=True), "apex", "body"))
-        crouch, start = _crouch_events(root, flight, th, fps, min_len)
+        found.append((_window_arg(root, flights[:, 0], flights[:, 1], largest=True), "apex", "body"))
+        crouch, start = _crouch_events(root, flights, th, fps, min_len)
         found += [(crouch, "crouch", "body"), (start, "crouch_start", "body")]
     events = [Event(int(f), kind, what) for frames, kind, what in found for f in frames]
     return sorted(events, key=lambda e: (e.frame, KINDS.index(e.kind), e.what))
@@ -260,21 +236,22 @@ def _events(fps: float, n: int, heights, signed, root, th: Thresholds) -> list[E
 def detect_events(poses: Poses, features: FeatureMatrix, thresholds: Thresholds = DEFAULT_THRESHOLDS) -> list[Event]:
     """All events of a clip, sorted by frame (see the module docstring for each kind).
 
+    Contact and flight are :func:`kaihara_kf.content.contact.detect_support` with
+    ``thresholds.contact``: the same touches and flights the content tags count.
+
     Parameters
     ----------
     poses : Poses
         ``positions`` (F, P, 3) metres, +y up.
     features : FeatureMatrix
-        ``values`` (F, 17) of the same poses; its ``ground`` is the floor.
+        ``values`` (F, 17) of the same poses (passing, raise and lower).
     thresholds : Thresholds
     """
-    ground = features.ground
-    heights = {}
-    for what, points in (("lfoot", ("lfoot", "ltoes")), ("rfoot", ("rfoot", "rtoes")),
-                         ("lhand", ("lhand",)), ("rhand", ("rhand",))):
-        heights[what] = np.min([poses.point(p)[:, 1] for p in points], axis=0) - ground
+    support = detect_support(poses, thresholds.contact)
+    contact = {what: support.contact[:, i] for i, what in enumerate(LIMBS)}
     signed = {name: features.column(name) for name, *_ in _SIGNED if name in features.names}
-    return _events(poses.fps, poses.n_frames, heights, signed, poses.point("root")[:, 1], thresholds)
+    return _events(poses.fps, poses.n_frames, contact, signed, poses.point("root")[:, 1], support.flights,
+                   thresholds)
 
 
 def detect_feature_events(values: np.ndarray, fps: float, names=None,
@@ -282,9 +259,11 @@ def detect_feature_events(values: np.ndarray, fps: float, names=None,
     """The events the feature curves alone show: contact, passing, raise and lower.
 
     For callers that have the (F, 17) features but not the poses: contact is read from the
-    height features (foot, not toes), and without the hips' height there is no apex or
-    crouch. ``names`` default :data:`kaihara_kf.features.FEATURE_NAMES`; columns it does not
-    name are ignored.
+    height features alone (foot, not toes; above the features' one floor; no speed, so a
+    foot's band is the tighter ``height_only_foot_on_m`` / ``height_only_foot_off_m``, a
+    hand's ``hand_on_m`` / ``hand_off_m``) through the same hysteresis and minimum phase;
+    without the hips' height there is no flight, apex or crouch. ``names`` default
+    :data:`kaihara_kf.features.FEATURE_NAMES`; columns it does not name are ignored.
     """
     if names is None:
         names = FEATURE_NAMES
@@ -292,10 +271,17 @@ def detect_feature_events(values: np.ndarray, fps: float, names=None,
     names = tuple(names)
     if values.ndim != 2 or values.shape[1] != len(names):
         return []
+    th = thresholds
+    min_len = max(1, int(round(th.min_phase_s * fps)))
     col = {name: values[:, i] for i, name in enumerate(names)}
-    heights = {what: col[f"{what}_height"] for what in _LIMBS if f"{what}_height" in col}
+    contact = {}
+    for what in LIMBS:
+        if f"{what}_height" in col:
+            on, off = ((th.height_only_foot_on_m, th.height_only_foot_off_m) if what.endswith("foot")
+                       else (th.hand_on_m, th.hand_off_m))
+            contact[what] = debounce(hysteresis(col[f"{what}_height"], on, off), min_len)
     signed = {name: col[name] for name, *_ in _SIGNED if name in col}
-    return _events(fps, values.shape[0], heights, signed, None, thresholds)
+    return _events(fps, values.shape[0], contact, signed, None, None, th)
 
 
 def _table(events):

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from kaihara_kf import sample_path
+from kaihara_kf.content.contact import detect_support, flight_phases, hysteresis, latch
 from kaihara_kf.events import (BODY_KINDS, DEFAULT_THRESHOLDS, GROUPS, KINDS, Event, Thresholds, _debounce,
                                body_events, detect_events, detect_feature_events, event_frames)
 from kaihara_kf.features import FEATURE_NAMES
@@ -70,11 +71,104 @@ def test_events_are_sorted_and_of_known_kinds(cmu_dir):
     assert set(BODY_KINDS) | set(GROUPS["pass"]) | set(GROUPS["chest"]) == set(KINDS)
 
 
-def test_walk_has_contacts_and_passes_but_no_flight(cmu_dir):
-    a = analyze_file(cmu_dir / "02_01.amc")
-    kinds = {e.kind for e in detect_events(a.poses, a.features)}
-    assert {"touchdown", "liftoff", "pass"} <= kinds
-    assert "apex" not in kinds  # one foot is always on the floor
+def test_walks_have_contacts_and_passes_but_no_flight(cmu_dir):
+    # 07_05's floor drifts 5.5 cm over the clip: with one floor for the clip and height alone
+    # its feet "flew" (an apex and a crouch around it); the local floor and a slow foot see steps
+    for clip in ("02_01", "07_05", "16_15"):
+        a = analyze_file(cmu_dir / f"{clip}.amc")
+        events = detect_events(a.poses, a.features)
+        kinds = {e.kind for e in events}
+        assert {"touchdown", "liftoff", "pass"} <= kinds, clip
+        assert "apex" not in kinds, clip  # one foot is always on the floor
+        for foot in ("lfoot", "rfoot"):  # a touch-down of each foot every stride (07_05 is slow: 1.6 s)
+            downs = np.diff(_frames(events, "touchdown", foot)) / a.clip.fps
+            assert downs.size >= 2 and np.all((downs > 0.7) & (downs < 2.0)), (clip, foot, downs)
+
+
+def test_runs_and_jumps_have_one_apex_in_each_ballistic_flight(cmu_dir):
+    """A run's strides and a jump are airborne: an apex inside each flight phase, at its highest hips."""
+    for clip, flights in (("09_06", 3), ("16_35", 3), ("02_03", 3), ("13_39", 1), ("01_01", 10)):
+        a = analyze_file(cmu_dir / f"{clip}.amc")
+        events = detect_events(a.poses, a.features)
+        phases = detect_support(a.poses).flights
+        apex = _frames(events, "apex")
+        assert len(phases) == len(apex) == flights, (clip, phases, apex)
+        root = a.poses.point("root")[:, 1]
+        for (start, stop), top in zip(phases, apex):
+            assert start < top < stop and root[top] == root[start:stop].max(), clip
+            # the phase begins with the feet lifting off and ends with a foot touching down
+            assert start in _frames(events, "liftoff") and stop in _frames(events, "touchdown"), clip
+
+
+def test_the_events_and_the_content_tags_count_the_same_flights(cmu_dir):
+    """One definition: on every CMU clip the sheet's apexes are the gallery's flights, one each."""
+    from kaihara_kf.content import describe
+
+    for amc in sorted(cmu_dir.glob("*.amc")):
+        a = analyze_file(amc, method="uniform")
+        apex = _frames(detect_events(a.poses, a.features), "apex")
+        tags = describe(a).tags
+        assert len(apex) == tags.measures["flights"], amc.stem
+        assert ("flight" in tags) == bool(apex), amc.stem
+
+
+def test_hands_on_the_floor_are_contacts(cmu_dir):
+    """05_06 starts with a cartwheel-like move (a hand planted, pivoting); the sample bends down
+    with both hands on the floor (tools/make_sample.py)."""
+    a = analyze_file(cmu_dir / "05_06.amc")
+    events = detect_events(a.poses, a.features)
+    hands = [e for e in events if e.what in ("lhand", "rhand") and e.kind in ("touchdown", "liftoff")]
+    assert hands and hands[0].kind == "touchdown" and hands[0].frame / a.clip.fps < 2.0, hands
+    a = analyze_file(sample_path("sample_03"))
+    events = detect_events(a.poses, a.features)
+    for hand in ("lhand", "rhand"):
+        (down,), (up,) = _frames(events, "touchdown", hand), _frames(events, "liftoff", hand)
+        assert a.poses.point(hand)[down:up, 1].max() - a.poses.point(hand)[:, 1].min() < 0.14
+    assert not _frames(events, "apex")
+
+
+def _parabola_phase(accel_g: float, n: int = 300, a: int = 100, b: int = 160) -> np.ndarray:
+    """Hips at 1 m, a free-fall-like arc of ``accel_g`` between frames a and b (rising, then falling)."""
+    t = (np.arange(n) - (a + b - 1) / 2) / FPS
+    y = np.ones(n)
+    inside = slice(a, b)
+    y[inside] += -0.5 * accel_g * 9.81 * (t[inside] ** 2 - t[a] ** 2)
+    return y
+
+
+def test_a_flight_is_a_ballistic_phase_between_two_contacts():
+    touching = np.ones(300, dtype=bool)
+    touching[100:160] = False
+    for g, is_flight in ((1.0, True), (0.6, True), (1.4, True), (0.0, False), (0.3, False), (2.0, False),
+                         (-1.0, False)):
+        got = flight_phases(touching, _parabola_phase(g), FPS)
+        assert (got.tolist() == [[100, 160]]) == is_flight, g
+    # nothing touches from the clip's start, or up to its end: not known to be a flight
+    early, late = touching.copy(), touching.copy()
+    early[:160] = False
+    late[100:] = False
+    assert flight_phases(early, _parabola_phase(1.0), FPS).size == 0
+    assert flight_phases(late, _parabola_phase(1.0), FPS).size == 0
+    # shorter than min_phase_s (or three frames): no flight, however it falls
+    short = np.ones(300, dtype=bool)
+    short[100:105] = False
+    assert flight_phases(short, _parabola_phase(1.0, a=100, b=105), FPS).size == 0
+    # several phases at once, each judged on its own
+    two = touching.copy()
+    two[200:240] = False
+    y = _parabola_phase(1.0) + _parabola_phase(0.0, a=200, b=240) - 1.0
+    assert flight_phases(two, y, FPS).tolist() == [[100, 160]]
+
+
+def test_a_foot_touches_when_low_and_slow():
+    """Latch: down when some point is low and slow, up when every point is high or fast."""
+    on, off = np.zeros(10, dtype=bool), np.zeros(10, dtype=bool)
+    on[[2, 7]] = True
+    off[[4]] = True
+    assert latch(on, off, False).tolist() == [0, 0, 1, 1, 0, 0, 0, 1, 1, 1]
+    assert latch(np.zeros(3, dtype=bool), np.zeros(3, dtype=bool), True).tolist() == [1, 1, 1]
+    np.testing.assert_array_equal(hysteresis(np.array([0.2, 0.09, 0.12, 0.15, 0.12]), 0.10, 0.14),
+                                  [False, True, True, False, False])
 
 
 def test_running_flights_have_an_apex_and_a_stance_crouch_between_them(cmu_dir):
@@ -99,7 +193,7 @@ def _features(n: int, **columns) -> np.ndarray:
 def test_noise_inside_the_hysteresis_band_makes_no_events():
     rng = np.random.default_rng(0)
     n = 600
-    on, off = DEFAULT_THRESHOLDS.foot_on_m, DEFAULT_THRESHOLDS.foot_off_m
+    on, off = DEFAULT_THRESHOLDS.height_only_foot_on_m, DEFAULT_THRESHOLDS.height_only_foot_off_m
     hover = (on + off) / 2 + rng.uniform(-0.4, 0.4, n) * (off - on)  # never below on nor above off
     assert detect_feature_events(_features(n, lfoot_height=hover), FPS) == []
     # a clean lift with noise larger than the band's half-width: one lift-off, one touch-down
@@ -135,12 +229,14 @@ def test_raise_lower_and_pass_from_the_signed_features():
 
 def test_other_thresholds_move_or_drop_events_but_keep_the_definitions(cmu_dir):
     a = analyze_file(cmu_dir / "13_39.amc")
-    strict = Thresholds(foot_on_m=0.03, foot_off_m=0.12, min_phase_s=0.1)
+    # a foot's lift-off is decided by height or speed, whichever comes first: move both
+    strict = Thresholds(foot_on_m=0.03, foot_off_m=0.16, foot_slow_m_s=0.3, foot_fast_m_s=1.5, min_phase_s=0.1)
     base = detect_events(a.poses, a.features)
     other = detect_events(a.poses, a.features, strict)
     up = [_frames(ev, "liftoff", "lfoot")[0] for ev in (base, other)]
     down = [_frames(ev, "touchdown", "lfoot")[0] for ev in (base, other)]
-    # lifted only above 12 cm: later; down only below 3 cm: later too; the same single flight
+    # lifted only above 16 cm or faster than 1.5 m/s: later; down only below 3 cm and slower
+    # than 0.3 m/s: later too; the same single flight
     assert up[1] > up[0] and down[1] > down[0]
     assert len(_frames(other, "apex")) == 1 and abs(_frames(base, "apex")[0] - _frames(other, "apex")[0]) <= 1
 

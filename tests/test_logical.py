@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from kaihara_kf import sample_path, selection
-from kaihara_kf.events import BODY_KINDS, detect_events, score_frames
+from kaihara_kf.events import BODY_KINDS, detect_events, detect_feature_events, score_frames
 from kaihara_kf.pipeline import analyze_file, body_relative_positions
 from kaihara_kf.selection import importance_order, interpolation_error, logical_keyframes, select_keyframes
 from kaihara_kf.selection import logical as logical_method
@@ -17,8 +17,9 @@ from kaihara_kf.selection.count import moment_frames
 # The held-out detector of benchmarks/score_events.py: the same definitions, other constants.
 from kaihara_kf.events import Thresholds
 
-HELD_OUT = Thresholds(foot_on_m=0.03, foot_off_m=0.06, hand_on_m=0.08, hand_off_m=0.12, pass_m=0.05,
-                      min_phase_s=0.1, crouch_drop_m=0.10, dip_m=0.05, onset_fraction=0.2, crouch_window_s=1.0)
+HELD_OUT = Thresholds(foot_on_m=0.08, foot_off_m=0.12, foot_slow_m_s=0.5, foot_fast_m_s=0.8, hand_on_m=0.08,
+                      hand_off_m=0.12, pass_m=0.05, min_phase_s=0.1, flight_low_g=0.6, flight_high_g=1.4,
+                      crouch_drop_m=0.10, dip_m=0.05, onset_fraction=0.2, crouch_window_s=1.0)
 
 
 def _mean_error(rel, keys):
@@ -220,13 +221,20 @@ def test_never_worse_than_evenly_spaced_frames(cmu_dir):
 
 
 def test_without_events_the_features_show_them(cmu_dir):
-    """A library caller with the features only: contact, passing and the chest from the curves."""
+    """A library caller with the features only: contact (from the height curves), passing and the
+    chest from the curves. Passing and the chest are the same events as with the poses; contact
+    from heights alone is not the detector's (no local floor, no speed), so it is checked against
+    the curves' own contacts."""
     a = analyze_file(cmu_dir / "02_01.amc")
     sel = select_keyframes(a.features.values, fps=a.clip.fps)
     assert sel.method == "logical" and 3 <= sel.count <= selection.MAX_COUNT
-    events = detect_events(a.poses, a.features)
-    contact = [e for e in events if e.kind in ("touchdown", "liftoff")]
-    assert score_frames(contact, sel.keyframes, round(0.1 * a.clip.fps))["hit_rate"] >= 0.7
+    tol = round(0.1 * a.clip.fps)
+    curves = detect_feature_events(a.features.values, a.clip.fps)
+    contact = [e for e in curves if e.kind in ("touchdown", "liftoff")]
+    assert contact and score_frames(contact, sel.keyframes, tol)["hit_rate"] >= 0.7
+    limbs = [e for e in detect_events(a.poses, a.features) if e.kind in ("pass", "raise", "lower")]
+    assert limbs and [e for e in curves if e.kind in ("pass", "raise", "lower")] == limbs
+    assert score_frames(limbs, sel.keyframes, tol)["hit_rate"] >= 0.7
 
 
 def test_a_moving_clip_without_events_gets_one_keyframe_and_says_so():

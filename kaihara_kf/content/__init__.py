@@ -15,7 +15,9 @@ per clip:
 * :mod:`.descriptor` — the fixed-length descriptor and why it looks as it does;
 * :mod:`.search` — an archive's clips as a :class:`~.search.SearchIndex`, ranked by
   similarity and filtered by tags;
-* :mod:`.signals` — the per-frame signals both read (local floor, contacts, heading).
+* :mod:`.contact` — the one definition of contact and flight (local floor, a foot low and
+  slow, a ballistic flight) that the tags and the motion events (:mod:`kaihara_kf.events`) share;
+* :mod:`.signals` — the per-frame signals the tags and the descriptor read (contacts, heading).
 
 This package imports numpy only.
 """
@@ -33,8 +35,9 @@ __all__ = ["ClipContent", "describe", "content_report", "is_current", "CONTENT_F
            "THRESHOLDS", "MEASURES", "DIMENSIONS", "Tags"]
 
 #: Bumped when a tag's rule or the descriptor changes: an archive then recomputes every clip's
-#: content on its next run (a quick analysis per clip, no rendering).
-CONTENT_FORMAT = 1
+#: content on its next run (a quick analysis per clip, no rendering). 2: contact and flight are
+#: the shared rule of :mod:`.contact` (hysteresis, flights only between two contacts).
+CONTENT_FORMAT = 2
 
 
 @dataclass(frozen=True, eq=False)

@@ -10,12 +10,15 @@ seconds spent in each state) are what the gallery sorts by. Leading calibration
 frames (a T-pose) are left out, as the selection leaves them out.
 
 Why these rules should hold beyond the clips they were checked on: each is a
-statement of physics or anatomy, not a fit. A flight is a phase in which nothing
-touches the floor *and* the pelvis falls freely (least-squares vertical
-acceleration within ±50 % of g): a missed contact in a slow walk or a dancer's
-sliding foot does not fall at 9.8 m/s², a real jump or running stride does.
-Heights are fractions of the clip's own leg length, speeds are multiples of human
-walking speed.
+statement of physics or anatomy, not a fit. Contact and flight are the one rule of
+:mod:`kaihara_kf.content.contact`, which the motion events (the contact sheet's
+touch-downs and apexes) use too: a flight is a phase in which nothing touches the
+floor *and* the pelvis falls freely (least-squares vertical acceleration within
+±50 % of g): a missed contact in a slow walk or a dancer's sliding foot does not
+fall at 9.8 m/s², a real jump or running stride does. Its constants appear in
+:data:`THRESHOLDS` under the rule's names (:data:`~kaihara_kf.content.contact.CONTACT_RULE`
+is where they are set). Heights are fractions of the clip's own leg length, speeds
+are multiples of human walking speed.
 """
 
 from __future__ import annotations
@@ -27,22 +30,25 @@ from typing import Mapping
 import numpy as np
 
 from ..model import Poses
-from .signals import BodySignals, body_signals, drop_short_runs, runs
+from .contact import CONTACT_RULE
+from .signals import BodySignals, body_signals, drop_short_runs
 
 __all__ = ["THRESHOLDS", "TagSpec", "TAGS", "TAG_NAMES", "MEASURES", "Tags", "compute_tags", "signals_of"]
 
-G_M_S2 = 9.81
+_RULE = CONTACT_RULE
 
-#: Every threshold of every tag (units in the names). Change one here and the
-#: README's table (and its test) says what changed.
+#: Every threshold of every tag (units in the names). Change one here (or, for contact
+#: and flight, in ``CONTACT_RULE``) and the README's table (and its test) says what changed.
 THRESHOLDS: Mapping[str, float] = MappingProxyType({
-    "contact_height_m": 0.10,     # a foot/toe point this close to the local floor ... (a hand: at any speed)
-    "contact_speed_m_s": 0.6,     # ... and slower than this touches it
-    "contact_min_s": 0.05,        # shorter touches are noise
-    "contact_gap_s": 0.08,        # shorter breaks in a touch are noise
-    "flight_min_s": 0.05,         # shortest airborne phase
-    "flight_accel_low_g": 0.5,    # the pelvis falls at between 0.5 g ...
-    "flight_accel_high_g": 1.5,   # ... and 1.5 g while airborne
+    "foot_on_m": _RULE.foot_on_m,          # a foot/toe point this close to the local floor ...
+    "foot_slow_m_s": _RULE.foot_slow_m_s,  # ... and slower than this touches down;
+    "foot_off_m": _RULE.foot_off_m,        # it lifts off when every point is higher than this ...
+    "foot_fast_m_s": _RULE.foot_fast_m_s,  # ... or faster than this
+    "hand_on_m": _RULE.hand_on_m,          # a hand this close touches (at any speed) ...
+    "hand_off_m": _RULE.hand_off_m,        # ... until it is higher than this
+    "min_phase_s": _RULE.min_phase_s,      # shorter touches, breaks and flights are noise
+    "flight_low_g": _RULE.flight_low_g,    # the pelvis falls at between 0.5 g ...
+    "flight_high_g": _RULE.flight_high_g,  # ... and 1.5 g while airborne
     "travel_window_s": 0.5,       # smoothing of the root path and the heading
     "travel_speed_m_s": 0.3,      # the root moves faster than this: travelling
     "travel_min_m": 1.0,          # covered while travelling: the clip travels
@@ -75,15 +81,16 @@ class TagSpec:
 
 TAGS: tuple[TagSpec, ...] = (
     TagSpec("flight", "flight",
-            "an airborne phase: no foot or hand touches the floor for at least {flight_min_s:g} s and the pelvis "
-            "falls freely (vertical acceleration {flight_accel_low_g:g}–{flight_accel_high_g:g} g); "
-            "`flights` counts them",
-            ("flight_min_s", "flight_accel_low_g", "flight_accel_high_g")),
+            "an airborne phase between two contacts: no foot or hand touches the floor for at least "
+            "{min_phase_s:g} s and the pelvis falls freely (vertical acceleration "
+            "{flight_low_g:g}–{flight_high_g:g} g); `flights` counts them",
+            ("min_phase_s", "flight_low_g", "flight_high_g")),
     TagSpec("crouch", "crouch",
             "the pelvis lower than {crouch_fraction:g} × leg length above the floor for at least {crouch_min_s:g} s "
             "(and not on the floor)", ("crouch_fraction", "crouch_min_s")),
     TagSpec("hand_on_floor", "hand on the floor",
-            "a hand touches the floor for at least {hand_floor_min_s:g} s", ("hand_floor_min_s",)),
+            "a hand touches the floor (within {hand_on_m:g} m of it, until {hand_off_m:g} m) for at least "
+            "{hand_floor_min_s:g} s", ("hand_on_m", "hand_off_m", "hand_floor_min_s")),
     TagSpec("on_floor", "lying / on the floor",
             "the pelvis lower than {floor_fraction:g} × leg length above the floor for at least {floor_min_s:g} s "
             "(lying, sitting or kneeling on the floor)", ("floor_fraction", "floor_min_s")),
@@ -142,28 +149,8 @@ class Tags:
 
 
 def signals_of(poses: Poses) -> BodySignals:
-    """:func:`~kaihara_kf.content.signals.body_signals` with :data:`THRESHOLDS`."""
-    t = THRESHOLDS
-    return body_signals(poses, contact_height_m=t["contact_height_m"], contact_speed_m_s=t["contact_speed_m_s"],
-                        contact_min_s=t["contact_min_s"], contact_gap_s=t["contact_gap_s"],
-                        travel_window_s=t["travel_window_s"])
-
-
-def flight_phases(sig: BodySignals, root_y: np.ndarray) -> np.ndarray:
-    """``(R, 2)`` start/stop frames of the airborne phases (see the ``flight`` tag)."""
-    t = THRESHOLDS
-    fps = sig.fps
-    min_len = max(3, int(round(t["flight_min_s"] * fps)))  # a parabola needs three frames
-    lo, hi = -t["flight_accel_high_g"] * G_M_S2, -t["flight_accel_low_g"] * G_M_S2
-    kept = []
-    for a, b in runs(~sig.contact.any(axis=1)):  # a handful of phases per clip
-        if b - a < min_len:
-            continue
-        time = (np.arange(a, b) - a) / fps
-        accel = 2.0 * np.polyfit(time, root_y[a:b], 2)[0]
-        if lo <= accel <= hi:
-            kept.append((a, b))
-    return np.array(kept, dtype=np.int64).reshape(-1, 2)
+    """:func:`~kaihara_kf.content.signals.body_signals` with :data:`THRESHOLDS` and the shared contact rule."""
+    return body_signals(poses, travel_window_s=THRESHOLDS["travel_window_s"], rule=CONTACT_RULE)
 
 
 def _touchdowns(state: np.ndarray) -> np.ndarray:
@@ -210,8 +197,7 @@ def compute_tags(poses: Poses, *, start: int = 0, signals: BodySignals | None = 
         poses = replace(poses, positions=poses.positions[start:])
     sig = signals if signals is not None else signals_of(poses)
     fps = sig.fps
-    root_y = poses.point("root")[:, 1]
-    flights = flight_phases(sig, root_y)
+    flights = sig.flights
     travelling = sig.root_speed > t["travel_speed_m_s"]
     steps = int(sum(np.count_nonzero(travelling[_touchdowns(sig.contact[:, i])]) for i in _FEET))
     step_len = np.linalg.norm(np.diff(sig.root_xz, axis=0), axis=1) if sig.n_frames > 1 else np.zeros(0)
