@@ -49,8 +49,9 @@ from kaihara_kf.selection import logical as logical_method  # noqa: E402
 TOLERANCE_S = 0.1
 TIGHT_S = 0.05
 #: The held-out detector: the same definitions with other, equally plausible constants.
-HELD_OUT = Thresholds(foot_on_m=0.03, foot_off_m=0.06, hand_on_m=0.08, hand_off_m=0.12, pass_m=0.05,
-                      min_phase_s=0.1, crouch_drop_m=0.10, dip_m=0.05, onset_fraction=0.2, crouch_window_s=1.0)
+HELD_OUT = Thresholds(foot_on_m=0.08, foot_off_m=0.12, foot_slow_m_s=0.5, foot_fast_m_s=0.8, hand_on_m=0.08,
+                      hand_off_m=0.12, pass_m=0.05, min_phase_s=0.1, flight_low_g=0.6, flight_high_g=1.4,
+                      crouch_drop_m=0.10, dip_m=0.05, onset_fraction=0.2, crouch_window_s=1.0)
 
 
 def _skeleton_for(path: Path):
