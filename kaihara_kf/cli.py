@@ -76,7 +76,7 @@ def add_options(parser: argparse.ArgumentParser, groups=(), *, names=(), exclude
         if opt.minimum is not None and opt.maximum is not None:
             kw["help"] += f"; {opt.minimum:g} to {opt.maximum:g}"
         if opt.kind == "choice":
-            kw["metavar"] = "|".join(opt.allowed())
+            kw["metavar"] = "|".join(opt.allowed() or ())
         elif opt.metavar:
             kw["metavar"] = opt.metavar
         parser.add_argument(opt.flag, dest=opt.name, **kw)

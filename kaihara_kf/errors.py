@@ -142,7 +142,7 @@ class OutputError(KaiharaError):
     outcome = "unwritable_output"
     retryable = True
 
-    def __init__(self, path, detail: str, *, option: str | None = None):
+    def __init__(self, path: object, detail: str | OSError, *, option: str | None = None):
         self.path = str(path)
         self.detail = " ".join(str(detail).split())
         super().__init__(f"cannot write {self.path}: {self.detail}", option=option)

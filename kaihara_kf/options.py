@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, fields
 
 from .errors import UsageError
@@ -188,13 +189,13 @@ class Option:
     group: str
     help: str
     metavar: str | None = None
-    choices: object = None
+    choices: tuple[str, ...] | Callable[[], Iterable[str]] | None = None  # a callable: looked up when asked
     minimum: float | None = None
     maximum: float | None = None
     default: object = None
     shells: tuple[str, ...] = SHELLS
 
-    def allowed(self) -> tuple | None:
+    def allowed(self) -> tuple[str, ...] | None:
         c = self.choices
         return tuple(c() if callable(c) else c) if c is not None else None
 
@@ -275,6 +276,7 @@ def check_option(name: str, value, *, label: str | None = None):
     opt = _BY_NAME[name]
     err = _Raiser(label or name, None if label else name)
     text = value if isinstance(value, str) else None
+    v: int | float | str
     if opt.kind == "int":
         try:
             if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
@@ -294,7 +296,7 @@ def check_option(name: str, value, *, label: str | None = None):
             raise err(f"must be a finite number, got '{str(value)[:40]}'")
         return _in_range(opt, err, v)
     if opt.kind == "choice":
-        allowed = opt.allowed()
+        allowed = opt.allowed() or ()
         v = str(value).strip().lower()
         if v not in allowed:
             raise err(f"'{str(value)[:40]}' is not one of {', '.join(allowed)}")
@@ -412,7 +414,7 @@ def describe(exc: BaseException, shell: str) -> str:
     text = str(exc)
     name = getattr(exc, "option", None)
     how = spelling(name, shell) if name else None
-    if how is None:
+    if how is None or name is None:
         return text
     if isinstance(exc, UsageError) and text.startswith(name) and text[len(name):len(name) + 1] in (":", " "):
         label = name if shell == "service" else _BY_NAME[name].flag

@@ -56,7 +56,7 @@ class ReadOptions:
     fps: float | None = None
     unit: str | float | None = None
     up: str | None = None
-    mapping: str | None = None
+    mapping: str | os.PathLike[str] | None = None
     max_bytes: int | None = None
     max_frames: int | None = None
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NoReturn
 
 from ..errors import BvhError
 from ._text import WORD, misspelled, numbers
@@ -89,7 +90,7 @@ class _Parser:
         self.unknown: dict[str, list] = {}  # upper-case word -> [first line, as written, count]
         self.ignored_in: dict[int, tuple] = {}  # node -> (line, word) of its first ignored line
 
-    def fail(self, line, detail):
+    def fail(self, line: int | None, detail: str) -> NoReturn:
         raise BvhError(self.path, line, detail)
 
     def label(self, node) -> str:
@@ -212,10 +213,12 @@ class _Parser:
     # --- start and end ------------------------------------------------------------
 
     def brace_after_declaration(self, tokens, line):
+        node = self.pending
+        assert node is not None  # called only while a declaration waits for its '{'
         if tokens[0] != "{":
-            self.fail(line, f"expected '{{' after the declaration on line {self.h.decl[self.pending]}, "
+            self.fail(line, f"expected '{{' after the declaration on line {self.h.decl[node]}, "
                             f"found {tokens[0][:40]!r}")
-        self.stack.append(self.pending)
+        self.stack.append(node)
         self.pending = None
         if len(tokens) > 1:
             self.fail(line, f"unexpected {' '.join(tokens[1:])[:40]!r} after '{{'")

@@ -9,6 +9,7 @@ described in that module.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NoReturn
 
 import numpy as np
 
@@ -108,7 +109,7 @@ def unit(v):
     return v / n if n > 1e-12 else np.zeros_like(v)
 
 
-def fail(detail: str):
+def fail(detail: str) -> NoReturn:
     raise MappingError(None, None, f"could not find the body's landmarks from the skeleton: {detail}; "
                                    f"give a landmark mapping file (see examples/mapping.example.toml)",
                        option="mapping")

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import NoReturn
 
 import numpy as np
 
@@ -131,7 +132,7 @@ class _AsfParser:
         self.started = False
         self.ignored: dict[tuple, list] = {}  # (section, word) -> [first line, count]
 
-    def fail(self, line, detail):
+    def fail(self, line: int | None, detail: str) -> NoReturn:
         raise AsfError(self.path, line, detail)
 
     def line(self, number, tokens) -> None:
@@ -151,7 +152,7 @@ class _AsfParser:
             if self.section != ":units" or len(tokens) == 1:
                 return
             tokens, head = tokens[1:], tokens[1]  # tolerate ':units length 0.45' on one line
-        handler = _SECTIONS.get(self.section)
+        handler = _SECTIONS.get(self.section or "")
         if handler is not None:
             handler(self, number, tokens, head.lower())
 
@@ -164,7 +165,7 @@ class _AsfParser:
         word = tokens[0]
         if not WORD.match(word):
             self.fail(number, f"unknown {what} '{word[:40]}'")
-        typo = misspelled(word, tokens[1:], _SHAPES.get(self.section, {}))
+        typo = misspelled(word, tokens[1:], _SHAPES.get(self.section or "", {}))
         if typo is not None:
             self.fail(number, f"unknown {what} '{word[:40]}' (a misspelled {typo.lower()}?)")
         self.ignore(number, word)
@@ -236,7 +237,7 @@ class _AsfParser:
         if self.bone is None:
             self.fail(number, f"'{tokens[0]}' outside a begin/end bone block")
         if key == "end":
-            return self.end_bone()
+            return self.end_bone(self.bone)
         handler = _BONE_FIELDS.get(key)
         if handler is not None:
             self.in_limits = key == "limits"
@@ -247,8 +248,7 @@ class _AsfParser:
             self.in_limits = False
             self.unknown(number, tokens, "bone field")
 
-    def end_bone(self):
-        bone = self.bone
+    def end_bone(self, bone: _Bone) -> None:
         if not bone.name:
             self.fail(bone.line, "bone block has no name")
         if not bone.has_direction or not bone.has_length:

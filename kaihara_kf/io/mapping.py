@@ -306,6 +306,7 @@ def resolve_landmarks(names, parents, rest=None, *, user: UserMapping | None = N
                 shown = ", ".join(names[:12]) + (", ..." if len(names) > 12 else "")
                 raise MappingError(user.path, None, f"landmark '{lm}' = {list(specs)}: no such point "
                                    f"in the skeleton (points: {shown})")
+        bases: list[str | None]
         if user.family is not None:
             bases = [user.family]
         elif len(user.landmarks) < len(LANDMARKS):
@@ -313,7 +314,7 @@ def resolve_landmarks(names, parents, rest=None, *, user: UserMapping | None = N
             bases = [k for k in families if _has_signature(idx, FAMILIES[k][1])] or list(families)
         else:
             bases = [None]
-        best = None
+        best: tuple | None = None
         for key in bases:
             base_rules = dict(FAMILIES[key][2]) if key else {}
             found, missing = resolve(names, parents, {**base_rules, **user.landmarks}, rest)
@@ -321,6 +322,7 @@ def resolve_landmarks(names, parents, rest=None, *, user: UserMapping | None = N
                 best = (key, found, missing)
             if not missing:
                 break
+        assert best is not None  # bases is never empty: the loop ran
         key, found, missing = best
         desc = f"user mapping over {FAMILIES[key][0]}" if key else "user mapping"
         notes: tuple = ()

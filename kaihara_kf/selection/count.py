@@ -90,7 +90,7 @@ def moment_frames(events: np.ndarray, window: int, limit: int | None = None) -> 
     step skips every event the frame reaches); ``limit``: stop after that many.
     """
     events = np.unique(np.asarray(events, dtype=np.int64))
-    out = []
+    out: list[int] = []
     i = 0
     while i < events.size and (limit is None or len(out) < limit):
         at = int(events[i]) + window

@@ -122,12 +122,12 @@ def select(req) -> Selection:
         max_count=req.cap, allowed=allowed,
     )
     keyframes = np.sort(picks)
-    uniform = uniform_frames(n, len(picks)) if ignore is None else uniform_active(np.flatnonzero(allowed), len(picks))
+    uniform = uniform_frames(n, len(picks)) if allowed is None else uniform_active(np.flatnonzero(allowed), len(picks))
     return Selection(
         keyframes=keyframes,
         pick_order=picks,
         uniform=uniform,
-        score=initial if ignore is None else np.where(allowed, initial, 0.0),
+        score=initial if allowed is None else np.where(allowed, initial, 0.0),
         delta=req.delta,
         gamma=req.gamma,
         auto_count=req.count is None,
