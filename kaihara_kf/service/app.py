@@ -94,7 +94,7 @@ _KEYFRAMES_SCHEMA = {
 
 def _example_suffixes() -> tuple[tuple[str, str], ...]:
     fmt = next((f for f in FORMATS.values() if f.needs_skeleton), next(iter(FORMATS.values())))
-    return (("motion", fmt.suffix),) + ((("skeleton", fmt.skeleton_suffix),) if fmt.needs_skeleton else ())
+    return (("motion", fmt.suffix),) + ((("skeleton", fmt.skeleton_suffix or ""),) if fmt.needs_skeleton else ())
 
 
 def _formats_description() -> str:

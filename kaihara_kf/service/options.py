@@ -97,9 +97,9 @@ def _property(opt: Option, scenes: tuple[str, ...]) -> dict:
     if opt.kind in ("int", "float"):
         doc["type"] = "integer" if opt.kind == "int" else "number"
         doc["minimum"] = opt.minimum
-        doc["maximum"] = min(opt.maximum, MAX_REQUEST_COUNT) if opt.name == "count" else opt.maximum
+        doc["maximum"] = min(opt.maximum or MAX_REQUEST_COUNT, MAX_REQUEST_COUNT) if opt.name == "count" else opt.maximum
     elif opt.kind == "choice":
-        doc.update(type="string", enum=list(opt.allowed()))
+        doc.update(type="string", enum=list(opt.allowed() or ()))
     elif opt.kind == "unit":
         doc.update(type="string", pattern=_UNIT_PATTERN)
     elif opt.name == "scene":
@@ -119,7 +119,7 @@ def upload_fields() -> dict:
     ``motion_text`` / ``skeleton_text`` / ``skeleton_for``: the same in words.
     """
     needing = [f for f in MOTION_FORMATS.values() if f.needs_skeleton]
-    skeletons = list(dict.fromkeys(f.skeleton_suffix for f in needing))
+    skeletons = list(dict.fromkeys(f.skeleton_suffix for f in needing if f.skeleton_suffix))
     return {
         "motion_accept": ",".join(MOTION_FORMATS), "motion_text": formats_text(" or "),
         "skeleton_accept": ",".join(skeletons), "skeleton_text": " or ".join(skeletons),

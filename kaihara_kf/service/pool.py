@@ -55,7 +55,7 @@ class WorkerPool:
         # state must never be inherited.
         self._ctx = multiprocessing.get_context("spawn")
         self.size, self.max_queue, self._warm = size, max_queue, warm
-        self._idle: asyncio.Queue | None = None
+        self._idle: asyncio.Queue[_Worker] = asyncio.Queue()  # made anew by start(), in the serving loop
         self._all: set[_Worker] = set()
         self.busy = self.waiting = self.restarts = self.done = 0
         self.last_error: str | None = None

@@ -154,6 +154,7 @@ async def page_submit(request: Request):
         # The values the user chose come back in the form, so a fix is one change away.
         return _html(error_page(st.page_choices, st.limits_text, values, exc.error, exc.detail,
                                 request_id(request)), exc.status)
+    assert result.png is not None and result.body is not None  # a page job answers with both
     return _html(result_page(st.page_choices, st.limits_text, values, result.png, result.body, request_id(request)))
 
 

@@ -11,8 +11,12 @@ import asyncio
 import os
 import re
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, cast
 
 from .apierror import ApiError
+
+if TYPE_CHECKING:
+    from python_multipart.multipart import MultipartCallbacks
 
 __all__ = ["Upload", "UploadedFile", "read_upload", "check_files", "safe_filename"]
 
@@ -68,10 +72,16 @@ class _Collector:
         self.parts = 0
         self._hname = self._hvalue = b""
 
-    def callbacks(self) -> dict:
-        return {name: getattr(self, name) for name in (
+    @property
+    def current(self) -> _Part:
+        if self.part is None:  # the parser calls the part callbacks only between a part's begin and end
+            raise ApiError(400, "bad_multipart", "multipart data outside a part")
+        return self.part
+
+    def callbacks(self) -> MultipartCallbacks:
+        return cast("MultipartCallbacks", {name: getattr(self, name) for name in (
             "on_part_begin", "on_header_field", "on_header_value", "on_header_end",
-            "on_headers_finished", "on_part_data", "on_part_end")}
+            "on_headers_finished", "on_part_data", "on_part_end")})
 
     def on_part_begin(self):
         self.parts += 1
@@ -86,13 +96,13 @@ class _Collector:
         self._hvalue += data[start:end]
 
     def on_header_end(self):
-        self.part.headers.append((self._hname.lower(), self._hvalue))
+        self.current.headers.append((self._hname.lower(), self._hvalue))
         self._hname = self._hvalue = b""
 
     def on_headers_finished(self):
         from python_multipart.multipart import parse_options_header
 
-        part = self.part
+        part = self.current
         disposition = next((v for k, v in part.headers if k == b"content-disposition"), b"")
         _, opts = parse_options_header(disposition)
         if b"name" not in opts:
@@ -108,14 +118,14 @@ class _Collector:
                            f"the file field '{part.name[:40]}' is not accepted; send 'motion' and 'skeleton'")
 
     def on_part_data(self, data, start, end):
-        part = self.part
+        part = self.current
         part.data += data[start:end]
         if part.filename is None and len(part.data) > MAX_FIELD_BYTES:
             raise ApiError(422, "invalid_option",
                            f"the field '{part.name[:40]}' is longer than {MAX_FIELD_BYTES} bytes")
 
     def on_part_end(self):
-        part = self.part
+        part = self.current
         if part.filename is not None:
             self.files[part.name] = UploadedFile(part.filename, bytes(part.data))
         else:

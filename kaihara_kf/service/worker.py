@@ -14,6 +14,7 @@ import os
 import signal
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from ..errors import KaiharaError
 from ..options import describe
@@ -114,7 +115,7 @@ def run_job(job: Job) -> Result:
             _run_hook(job.hook)
         sk = job.skeleton
         # Names in messages are the client's; max_frames is applied while parsing (a ReadLimitError, 413).
-        upload = dict(skeleton=None if sk is None else sk.data, skeleton_name=None if sk is None else sk.filename,
+        upload: dict[str, Any] = dict(skeleton=None if sk is None else sk.data, skeleton_name=None if sk is None else sk.filename,
                       options=job.options, max_frames=job.max_frames)
         if job.op == "keyframes":
             report = jsonable(keyframes_report(analyze_bytes(job.motion.data, job.motion.filename, **upload)))
@@ -123,6 +124,7 @@ def run_job(job: Job) -> Result:
         # The CLI's sidecar (keyframe report, camera, scene, tiles) plus the features.
         body = jsonable({**summary.sidecar, "features": features_report(summary.analysis)})
         body.setdefault("camera", None)
+        png: bytes | None
         keys, png = _keys(body), bytes(summary.png)
         if job.op == "summary" and job.options.format == "png":
             body = None
