@@ -87,7 +87,7 @@ def render_tiles(plan: TilePlan, scene: Scene, renderer: Renderer) -> RenderedTi
     for p in range(passes):  # usually one
         first, last = p * cols * per_pass, min(T, (p + 1) * cols * per_pass)
         if T == 1:
-            figs, pcam = plan.figures, cam
+            figs, pcam = list(plan.figures), cam
         else:
             figs = []
             for fig, t in zip(plan.figures, plan.figure_tile.tolist()):  # per tile: one translation

@@ -78,7 +78,7 @@ def compose_tiles(plan: TilePlan, rendered: RenderedTiles, scene: Scene) -> Comp
     # Figure boxes of all tiles at once from the atlas grid.
     R, C = Ha // h, Wa // w
     solid = (alpha > 0).reshape(R, h, C, w)
-    rows_any = solid.any(axis=3).transpose(0, 2, 1).reshape(R * C, h)
+    rows_any = np.any(solid, axis=3).transpose(0, 2, 1).reshape(R * C, h)
     cols_any = solid.any(axis=1).reshape(R * C, w)
     boxes = []
     for ox, oy in rendered.origins.tolist():  # per tile

@@ -150,7 +150,8 @@ def layout_page(inp: SheetInput, plan: TilePlan, scene: Scene) -> PageLayout:
     max_lines = 1 if layout == "card" else HEADER_LINES
     header_w = _header_width(font, parts, max_lines) if parts else 0
     W = max(content_w, min_w, header_w) + 2 * pad
-    texts, boxes = [], []
+    texts: list[tuple] = []
+    boxes: list[tuple] = []
     y = pad
     if parts:
         y = _layout_header(inp, scene, parts, max_lines, W, texts, boxes)

@@ -19,6 +19,7 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ..errors import SceneError
 from ..options import LAYOUTS
@@ -130,7 +131,7 @@ class Scene:
 # --- validation -----------------------------------------------------------------
 
 # The tables and their keys' rules, read from the dataclasses above (each key declared once).
-_TABLES = {f.name: f.default_factory for f in dataclasses.fields(Scene) if f.name != "name"}
+_TABLES: dict[str, Any] = {f.name: f.default_factory for f in dataclasses.fields(Scene) if f.name != "name"}
 _RULES = {f"{table}.{key.name}": key.metadata["rule"]
           for table, cls in _TABLES.items() for key in dataclasses.fields(cls)}
 

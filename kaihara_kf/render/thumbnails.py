@@ -275,7 +275,9 @@ def _render_one(item: ThumbItem, *, renderer, scene, skeleton, view, json_sideca
     read = {k: select.pop(k) for k in names("read") if k in select}
     analysis = analyze_file(item.motion, skeleton, **read, **select)
     summary = render_analysis(analysis, scene=scene, layout="strip", view=view, renderer=renderer)
-    write_summary(summary, item.image, item.image.with_suffix(".json") if json_sidecar else None)
+    image = item.image
+    assert image is not None  # run_thumbnails names every item's image before rendering
+    write_summary(summary, image, image.with_suffix(".json") if json_sidecar else None)
     side = summary.sidecar
     item.status = "ok"
     item.frames = int(side["frames"])
@@ -293,8 +295,8 @@ def _md(text) -> str:
     return "".join("\\" + c if c in "\\`*_[]#|~!" else c for c in s)
 
 
-def markdown_summary(items: Sequence[ThumbItem], md_dir: str | PathLike, *, notes: Sequence[str] = (),
-                     image_url: str | None = None, image_root: str | PathLike | None = None) -> str:
+def markdown_summary(items: Sequence[ThumbItem], md_dir: str | PathLike[str], *, notes: Sequence[str] = (),
+                     image_url: str | None = None, image_root: str | PathLike[str] | None = None) -> str:
     """The Markdown summary of a run (pure apart from path arithmetic)."""
     ok = [i for i in items if i.status == "ok"]
     bad = [i for i in items if i.status == "failed"]
@@ -306,6 +308,7 @@ def markdown_summary(items: Sequence[ThumbItem], md_dir: str | PathLike, *, note
         lines += ["| keyframes | clip | frames | duration | count | warnings |",
                   "|---|---|---:|---:|---:|---|"]
         for i in ok:
+            assert i.image is not None  # a clip that rendered has its image
             if image_url:
                 rel = os.path.relpath(i.image, image_root) if image_root is not None else i.image.name
                 src = image_url.rstrip("/") + "/" + quote(Path(rel).as_posix())

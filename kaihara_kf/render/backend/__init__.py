@@ -20,12 +20,16 @@ import atexit
 import os
 import threading
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
 from ...errors import UsageError
 from ...options import BACKENDS  # the one list of backends (the CLI offers the GL ones)
+
+if TYPE_CHECKING:
+    from ..camera import Camera
+    from ..figures import Detail, Figure
 
 __all__ = ["BACKENDS", "RenderRequest", "Renderer", "FakeRenderer", "get_renderer", "release_renderers"]
 
@@ -49,13 +53,13 @@ class RenderRequest:
         fixed detail.
     """
 
-    figures: tuple
-    camera: object
+    figures: tuple[Figure, ...]
+    camera: Camera
     tile: int = 0
     ambient: float = 0.45
     key: float = 3.2
     fill: float = 1.4
-    detail: object = None
+    detail: Detail | None = None
 
 
 @runtime_checkable

@@ -19,6 +19,7 @@ import sys
 import threading
 import types
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -78,7 +79,7 @@ def _import_pyrender(platform: str):
             def __init__(self, *a, **k):
                 raise RuntimeError("the interactive viewer is disabled in kaihara_kf")
 
-        stub.Viewer = Viewer
+        stub.Viewer = Viewer  # type: ignore[attr-defined]  # a module made at run time
         sys.modules["pyrender.viewer"] = stub
     try:
         import pyrender
@@ -126,7 +127,7 @@ def _stable_context_keys() -> None:
             return context
         return _context_keys.setdefault(address, context)
 
-    getContext._kaihara_stable = True
+    getContext._kaihara_stable = True  # type: ignore[attr-defined]  # the mark that it is installed
     contextdata.getContext = getContext
 
 
@@ -191,8 +192,8 @@ class PyrenderRenderer:
     def __init__(self, platform: str = "osmesa"):
         self.name = platform
         self._pr = _import_pyrender(platform)
-        self._platform = None
-        self._renderer = None
+        self._platform: Any = None  # a pyrender platform (untyped) while open
+        self._renderer: Any = None
         self._materials: dict = {}
         self._unit = None
         self._lock = threading.Lock()  # one context: one tile at a time, from any thread
