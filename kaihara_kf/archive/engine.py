@@ -35,11 +35,18 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from ..errors import UsageError
 from ..options import ARCHIVE_TIMEOUT_S, spelling
 from .discover import Unreadable
 from .task import ClipResult, failed, render_task
+
+if TYPE_CHECKING:
+    from distributed import Future
+
+    from .discover import ClipSource
+    from .task import ClipJob
 
 __all__ = ["EngineInfo", "run_jobs", "default_workers", "DEFAULT_TIMEOUT_S"]
 
@@ -73,11 +80,11 @@ def default_workers() -> int:
 
 @dataclass
 class _Running:
-    job: object
-    clip: object
+    job: ClipJob
+    clip: ClipSource
     worker: str
     started: float
-    future: object
+    future: Future
     alone: bool
 
 
@@ -174,8 +181,8 @@ def _run_in_process(items, finished, *, load, scene, work) -> EngineInfo:
 
 @dataclass
 class _Waiting:
-    job: object
-    clip: object
+    job: ClipJob
+    clip: ClipSource
     alone: bool = False  # a retry after a worker died: runs only on an otherwise idle worker
 
 

@@ -135,7 +135,7 @@ def index_entries(records: Iterable[dict], sizes: dict | None = None) -> list[di
         }
         if ok:
             img = outputs.get("card") or outputs.get("thumb") or outputs["sheet"]
-            entry.update(p=_href(clip_page_path(rec)), i=_href(img), sh=_href(outputs["sheet"]),
+            entry.update(p=_href(clip_page_path(rec) or ""), i=_href(img), sh=_href(outputs["sheet"]),
                          j=_href(outputs["json"]) if outputs.get("json") else None,
                          v=_href(outputs["preview"]) if outputs.get("preview") else None)
             if img in sizes:
@@ -190,7 +190,8 @@ def _clip_meta(side: dict, frames, fps, dur, n_keys: int) -> list[str]:
     if dur is not None:
         meta.append(f"{dur:.2f} s")
     meta.append(f"{n_keys} keyframes")
-    params = side.get("params") if isinstance(side.get("params"), dict) else {}
+    given = side.get("params")
+    params = given if isinstance(given, dict) else {}
     if params.get("method"):
         meta.append(f"method {params['method']}")
     if isinstance(side.get("camera"), dict) and side["camera"].get("mode"):
@@ -325,6 +326,7 @@ def write_gallery(out_dir: str | PathLike, records: Iterable[dict], *, title: st
     ok = [r for r in gallery_order(records) if _is_ok(r)]
     for i, rec in enumerate(ok):
         page = clip_page_path(rec)
+        assert page is not None  # every record here is ok, and an ok record has a page
         prev, nxt = (ok[i - 1] if i else None), (ok[i + 1] if i + 1 < len(ok) else None)
         key = _page_key(rec, prev, nxt, title)
         if _has_key(out / page, key):

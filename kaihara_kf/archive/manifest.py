@@ -70,7 +70,7 @@ class ManifestRecord:
     settings: tuple[str, ...] = ()
     timeout_s: float | None = None
 
-    __hash__ = None  # holds dicts
+    __hash__ = None  # type: ignore[assignment]  # holds dicts: unhashable, as a dataclass with eq is
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -173,6 +173,8 @@ class Journal:
         A full disk must not stop the run: the record is still in the final manifest,
         only a killed run would redo the clip.
         """
+        if self.fd is None:
+            return f"cannot write {self.path}: the journal is not open"
         data = (("\n" if self.torn else "") + rec.to_json() + "\n").encode("utf-8")
         try:
             written = os.write(self.fd, data)

@@ -202,7 +202,8 @@ class _Say:
     """The run's lines on stderr (``archive: ...``), each said once; silent without progress."""
 
     def __init__(self, stream: TextIO, on: bool):
-        self.stream, self.on, self.said = stream, on, set()
+        self.stream, self.on = stream, on
+        self.said: set[str] = set()
 
     def __call__(self, line: str, *, once: bool = False) -> None:
         if not self.on or (once and line in self.said):
@@ -229,7 +230,7 @@ def _plan(run: _Run, clips, prev: dict, base_key: dict):
             continue
         digest = clip_hash(motion, skeleton, _clip_options_key(clip, base_key, mapping_digest))
         old = prev.get(clip.source)
-        if _reusable(old, digest, run.out, run.timeout_s):
+        if old is not None and _reusable(old, digest, run.out, run.timeout_s):
             records[clip.source] = old.carried()
         elif clip.skeleton_error:
             records[clip.source] = _record(clip, run.src, hash=digest, status="failed",
@@ -353,6 +354,7 @@ def _store(clip: ClipSource, result: ClipResult, src: Path, out: Path, timeout_s
         return _record(clip, src, status="failed", error=result.error, error_kind=result.error_kind,
                        retry=result.retry, **common)
     outputs = clip_outputs(clip.stem, result.thumb is not None)
+    assert result.png is not None and result.sidecar is not None  # an ok result carries both
     files = {outputs["sheet"]: result.png, outputs["json"]: result.sidecar.encode("utf-8")}
     if result.thumb is not None:
         files[outputs["thumb"]] = result.thumb
@@ -388,7 +390,7 @@ class _Lock:
 
     def __init__(self, path: Path):
         self.path = path
-        self.fh = None
+        self.fh: TextIO | None = None
 
     def __enter__(self):
         try:

@@ -26,6 +26,7 @@ import os
 import stat
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from ..errors import UsageError
 from ..io import FILE_KINDS, FORMATS, PathError, ReadLimitError, check_path, read_bounded, skeleton_suffixes
@@ -69,7 +70,8 @@ def root_settings(values: dict | None) -> FolderSettings:
     unknown = sorted(set(values) - set(KEYS))
     if unknown:
         raise UsageError(f"archive: unknown option(s) {', '.join(unknown)}; known: {', '.join(KEYS)}")
-    opts, skeleton = {}, None
+    opts: dict[str, Any] = {}
+    skeleton = None
     for key, value in values.items():
         if key in ("skeleton", "mapping"):
             path = Path(value).expanduser()
@@ -123,7 +125,8 @@ def folder_settings(parent: FolderSettings, folder: Path, src: Path, rel: str) -
 
 
 def _overlay(parent: FolderSettings, data: dict, name: str, folder: Path, src: Path) -> FolderSettings:
-    opts, skeleton = {}, parent.skeleton
+    opts: dict[str, Any] = {}
+    skeleton = parent.skeleton
     for key, value in data.items():
         if key not in KEYS:
             raise UsageError(f"{name}: unknown key '{key}'; known keys: {', '.join(KEYS)}")
