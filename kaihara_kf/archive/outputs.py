@@ -51,12 +51,12 @@ def write_clip_files(out: Path, files: dict[str, bytes], sidecar: str) -> None:
         except FileNotFoundError:
             pass
         except OSError as exc:
-            raise _named(exc, side)
+            raise _named(exc, side) from exc
         for rel in [r for r in files if r != sidecar] + [sidecar]:
             try:
                 os.replace(temps[rel], out / rel)
             except OSError as exc:
-                raise _named(exc, out / rel)
+                raise _named(exc, out / rel) from exc
             del temps[rel]
     finally:
         for tmp in temps.values():

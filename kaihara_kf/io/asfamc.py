@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import io as _io
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 

@@ -31,7 +31,6 @@ import numpy as np
 from .. import options as _options
 from ..errors import BvhError, UsageError
 from ..model import Clip, Skeleton
-from ..options import UNIT_WORDS as _UNIT_WORDS
 from ..options import FPS_RANGE, METRES_PER_UNIT_RANGE, UNITS, parse_unit
 from . import ReadOptions
 from ._bvh_hierarchy import parse_hierarchy
