@@ -87,10 +87,10 @@ def _import_pyrender(platform: str):
     except ImportError as exc:
         if getattr(exc, "name", "") in ("pyrender", "OpenGL", "trimesh"):
             raise RenderBackendError(
-                f"rendering needs the 'render' extra: pip install 'kaihara_kf[render]' ({exc.name} is missing)") from None
-        raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from None
-    except Exception:  # PyOpenGL raises assorted errors when the shared library is absent
-        raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from None
+                f"rendering needs the 'render' extra: pip install 'kaihara_kf[render]' ({exc.name} is missing)") from exc
+        raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from exc
+    except Exception as exc:  # PyOpenGL raises assorted errors when the shared library is absent
+        raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from exc
     return pyrender
 
 
