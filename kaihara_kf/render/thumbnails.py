@@ -10,7 +10,8 @@
   ``.asf`` brings the ``.amc`` clips beside it that use it.
 
 One input file with ``-o THUMB.png`` writes that file (the old single-clip
-form). Otherwise ``-o`` names a folder, and each clip's image goes to
+form; ``.jpg``/``.jpeg`` and ``.webp`` write JPEG and WebP, another image suffix
+such as ``.tiff`` is refused). Otherwise ``-o`` names a folder, and each clip's image goes to
 ``OUT/<path>.png``, ``<path>`` being the clip's path relative to the inputs'
 common folder (so two ``02_01.amc`` in different folders do not collide).
 
@@ -45,7 +46,6 @@ from ..options import describe, names
 __all__ = ["ThumbItem", "ThumbResult", "collect_inputs", "run_thumbnails", "markdown_summary"]
 
 PROG = "kaihara-kf"
-_IMAGE_SUFFIXES = (".png",)
 
 
 @dataclass
@@ -68,6 +68,11 @@ class ThumbResult:
     items: list
     notes: list
     markdown: Path | None = None
+
+    def __repr__(self) -> str:
+        ok = sum(1 for i in self.items if i.status == "ok")
+        return (f"ThumbResult({len(self.items)} clip{'' if len(self.items) == 1 else 's'}: {ok} ok, "
+                f"{len(self.failed)} failed, {len(self.notes)} notes)")
 
     @property
     def failed(self) -> list:
@@ -189,6 +194,25 @@ def _names(motions: list[Path]) -> list[str]:
     return [Path(os.path.relpath(a, base)).as_posix() for a in absolute]
 
 
+def _names_image(out: Path) -> bool:
+    """Whether ``out`` names one image (a suffix written here) rather than a folder.
+
+    A suffix of another image format (``.tiff``, ``.gif``) is refused, not taken for a folder.
+    """
+    from .imagefile import IMAGE_SUFFIXES, image_format
+
+    suffix = out.suffix.lower()
+    if out.is_dir() or not suffix:
+        return False
+    if suffix in IMAGE_SUFFIXES:
+        return True
+    from PIL import Image
+
+    if suffix in Image.registered_extensions():
+        image_format(out)  # raises: names the suffixes written
+    return False
+
+
 def _image_rel(name: str, names: list[str]) -> str:
     """``sub/02_01.amc`` → ``sub/02_01.png``; keeps the motion suffix when two share a stem."""
     stem = name.rsplit(".", 1)[0]
@@ -214,7 +238,7 @@ def run_thumbnails(inputs: Sequence[str], output: str | PathLike, *, markdown: s
     motions, notes = collect_inputs(inputs, stdin=stdin)
     out = Path(output)
     single = (len(inputs) == 1 and inputs[0] != "-" and len(motions) == 1 and Path(inputs[0]).is_file()
-              and out.suffix.lower() in _IMAGE_SUFFIXES and not out.is_dir())
+              and _names_image(out))
     if skeleton is not None and len(motions) > 1:
         raise UsageError("skeleton: one skeleton goes with a single motion input "
                          "(several clips find theirs beside them)", option="skeleton")
