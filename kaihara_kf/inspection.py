@@ -50,6 +50,11 @@ class Inspection:
     other_points: tuple
     warnings: tuple
 
+    def __repr__(self) -> str:
+        return (f"Inspection({self.clip!r}, {self.format}, {self.frames} frames at {self.fps:g} fps, "
+                f"unit {self.unit}, up {self.up}, {len(self.landmarks)} landmarks by {self.resolved_by}, "
+                f"{len(self.body_points)} body points)")
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["body_points"], d["other_points"], d["warnings"] = (list(self.body_points), list(self.other_points),

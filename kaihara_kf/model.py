@@ -47,6 +47,23 @@ LANDMARKS: tuple[str, ...] = (
 )
 
 
+def frames_text(frames, limit: int = 6) -> str:
+    """``[13, 40, 77, …, 329]``: at most ``limit`` frame numbers of ``frames``, for a short repr."""
+    values = [int(f) for f in np.asarray(frames).ravel()[:limit + 1]]
+    if len(values) > limit:
+        return "[" + ", ".join(str(v) for v in values[:limit - 1]) + f", …, {int(np.asarray(frames).ravel()[-1])}]"
+    return "[" + ", ".join(str(v) for v in values) + "]"
+
+
+def _named(source: str) -> str:
+    base = str(source).replace("\\", "/").rsplit("/", 1)[-1]
+    return repr(base) + ", " if base else ""
+
+
+# The result objects hold whole arrays: their reprs say what they are (shapes and a few
+# numbers) in one line, so a notebook cell or a log line stays small.
+
+
 @dataclass(frozen=True, eq=False)
 class Skeleton:
     """A kinematic tree, format-neutral.
@@ -100,6 +117,10 @@ class Skeleton:
     source: str = ""
     body: np.ndarray | None = None
 
+    def __repr__(self) -> str:
+        return (f"Skeleton({_named(self.source)}{self.n_points} points, {self.n_channels} channels, "
+                f"{self.convention}, {len(self.landmarks)} landmarks)")
+
     @property
     def n_points(self) -> int:
         return len(self.names)
@@ -141,6 +162,11 @@ class Clip:
     source: str = ""
     warnings: tuple = ()
 
+    def __repr__(self) -> str:
+        warned = f", {len(self.warnings)} warning{'' if len(self.warnings) == 1 else 's'}" if self.warnings else ""
+        return (f"Clip({self.name!r}, {self.n_frames} frames at {float(self.fps):g} fps, "
+                f"{self.skeleton.n_points} points{warned})")
+
     @property
     def n_frames(self) -> int:
         return int(self.values.shape[0])
@@ -176,6 +202,9 @@ class Poses:
     source: str = ""
     body: np.ndarray | None = None
 
+    def __repr__(self) -> str:
+        return f"Poses({_named(self.source)}positions {self.positions.shape}, {float(self.fps):g} fps)"
+
     @property
     def n_frames(self) -> int:
         return int(self.positions.shape[0])
@@ -200,6 +229,9 @@ class FeatureMatrix:
     values: np.ndarray
     names: tuple
     ground: float
+
+    def __repr__(self) -> str:
+        return f"FeatureMatrix(values {self.values.shape}, ground {float(self.ground):.3f} m)"
 
     def column(self, name: str) -> np.ndarray:
         return self.values[:, self.names.index(name)]
@@ -248,6 +280,11 @@ class Selection:
     auto_count: bool
     method: str = "kaihara"
     warnings: tuple = ()
+
+    def __repr__(self) -> str:
+        how = "adaptive count" if self.auto_count else "count given"
+        return (f"Selection({self.method}, {self.count} keyframe{'' if self.count == 1 else 's'} "
+                f"{frames_text(self.keyframes)}, {how}, of {self.score.shape[0]} frames)")
 
     @property
     def count(self) -> int:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, Union
 
@@ -37,9 +38,9 @@ from .errors import NumericError
 from .events import detect_events
 from .features import compute_features
 from .io import ReadOptions, read_motion, read_motion_bytes
-from .io.fsutil import atomic_write_bytes, atomic_write_text
+from .io.fsutil import atomic_write_text
 from .kinematics import forward_kinematics
-from .model import Clip, FeatureMatrix, Poses, Selection
+from .model import Clip, FeatureMatrix, Poses, Selection, frames_text
 from .options import FPS_RANGE, RequestOptions, check_option
 from .render.backend import get_renderer
 from .render.camera import parse_view
@@ -73,6 +74,11 @@ class Analysis:
     features: FeatureMatrix
     selection: Selection
     calibration_frames: int = 0  # leading T-pose frames left out of the selection
+
+    def __repr__(self) -> str:
+        clip, sel = self.clip, self.selection
+        return (f"Analysis({clip.name!r}, {clip.n_frames} frames at {float(clip.fps):g} fps, {sel.method}: "
+                f"{sel.count} keyframe{'' if sel.count == 1 else 's'} {frames_text(sel.keyframes)})")
 
 
 #: Largest distance from the origin a point may have, in metres (10 km: any capture
@@ -328,6 +334,13 @@ class Summary:
         """Jupyter shows a summary as its sheet."""
         return self.png
 
+    def __repr__(self) -> str:
+        """One line: the clip, the image's size, the keyframes (never the bytes)."""
+        width, height = struct.unpack(">II", self.png[16:24]) if len(self.png) >= 24 else (0, 0)
+        sel = self.analysis.selection
+        return (f"Summary({self.analysis.clip.name!r}, {width}x{height} PNG of {len(self.png) / 1024:.0f} KiB, "
+                f"{sel.method}: {sel.count} keyframe{'' if sel.count == 1 else 's'} {frames_text(sel.keyframes)})")
+
 
 def sheet_input(analysis: Analysis):
     """The :class:`kaihara_kf.render.sheet.SheetInput` of an analysis."""
@@ -412,7 +425,14 @@ def _render_setup(scene: SceneLike, view: ViewLike, renderer, backend):
 
 
 def write_summary(summary: Summary, png_path: PathLike, json_path: PathLike | None = None) -> None:
-    """Write the PNG (and the sidecar as JSON when ``json_path`` is given), atomically."""
-    atomic_write_bytes(png_path, summary.png)
+    """Write the sheet (and the sidecar as JSON when ``json_path`` is given), atomically.
+
+    The image's format is the one its suffix names: ``.png``, ``.jpg``/``.jpeg`` or
+    ``.webp`` (:mod:`kaihara_kf.render.imagefile`); any other is a :class:`UsageError`
+    before anything is written.
+    """
+    from .render.imagefile import write_image
+
+    write_image(png_path, summary.png)
     if json_path is not None:
         atomic_write_text(json_path, sidecar_json(summary.sidecar))

@@ -5,7 +5,12 @@ from __future__ import annotations
 import sys
 import time
 
-__all__ = ["Progress"]
+__all__ = ["Progress", "plural"]
+
+
+def plural(count: int, noun: str) -> str:
+    """``1 clip``, ``2 clips``."""
+    return f"{count} {noun}{'' if count == 1 else 's'}"
 
 
 class Progress:
@@ -43,7 +48,7 @@ class Progress:
         elapsed = max(time.monotonic() - self.t0, 1e-9)
         rate = self.done / elapsed
         eta = (self.total - self.done) / rate if rate > 0 else float("inf")
-        return (f"archive: {self.done}/{self.total} clips, {self.failed} failed, "
+        return (f"archive: {self.done}/{plural(self.total, 'clip')}, {self.failed} failed, "
                 f"{rate:.2f} clips/s, ETA {_duration(eta)}")
 
     def close(self) -> None:

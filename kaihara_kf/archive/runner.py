@@ -22,7 +22,7 @@ from .engine import DEFAULT_TIMEOUT_S, EngineInfo, run_jobs
 from .gallery import INDEX, write_gallery
 from .manifest import JOURNAL, MANIFEST, Journal, ManifestRecord, previous_records, write_manifest
 from .outputs import clip_outputs, sweep_parts, write_clip_files
-from .progress import Progress
+from .progress import Progress, plural
 from .settings import root_settings
 from .task import THUMB_WIDTH, ClipJob, ClipResult
 
@@ -58,6 +58,10 @@ class ArchiveResult:
     seconds: float = 0.0
     engine: EngineInfo | None = None
     notes: tuple = ()
+
+    def __repr__(self) -> str:
+        return (f"ArchiveResult({str(self.out)!r}, {plural(len(self.records), 'clip')}: {self.count('ok')} rendered, "
+                f"{self.count('skipped')} up to date, {self.count('failed')} failed, {self.seconds:.1f} s)")
 
     def count(self, status: str) -> int:
         return sum(1 for r in self.records if r.status == status)
@@ -142,7 +146,7 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
         prev = previous_records(run.out)
         _sweep(run.out, run.src, clips, prev)
         records, todo = _plan(run, clips, {} if force else prev, options_key(scene_obj, backend))
-        say(f"{len(clips)} clips under {run.src}, {len(todo)} to render")
+        say(f"{plural(len(clips), 'clip')} under {run.src}, {len(todo)} to render")
         engine = None
         if todo:
             engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips))
@@ -152,7 +156,7 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
     result = ArchiveResult(out=run.out, index=index, manifest=manifest, records=ordered,
                            rendered=len(todo), seconds=time.perf_counter() - t_start, engine=engine,
                            notes=found.notes)
-    say(f"{len(ordered)} clips: {result.count('ok')} rendered, {result.count('skipped')} up to date, "
+    say(f"{plural(len(ordered), 'clip')}: {result.count('ok')} rendered, {result.count('skipped')} up to date, "
         f"{result.count('failed')} failed in {result.seconds:.1f} s")
     return result
 
@@ -267,7 +271,7 @@ def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: floa
         if bar is not None:
             bar.close()
             bar = None
-        raise ArchiveInterrupted(f"after {len(records)} of {total} clips; "
+        raise ArchiveInterrupted(f"after {len(records)} of {plural(total, 'clip')}; "
                                  f"run the same command again to finish the rest") from None
     finally:
         if bar is not None:

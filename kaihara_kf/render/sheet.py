@@ -117,6 +117,10 @@ class SheetInput:
     body: np.ndarray | None = None
     pick_order: np.ndarray | None = None
 
+    def __repr__(self) -> str:
+        return (f"SheetInput({self.name!r}, positions {self.positions.shape}, {self.keyframes.shape[0]} keyframes, "
+                f"{self.fps:g} fps)")
+
     @property
     def n_frames(self) -> int:
         return int(self.positions.shape[0])
@@ -149,6 +153,10 @@ class SheetResult:
     tiles: tuple
     timings: dict
     spans: tuple = ()
+
+    def __repr__(self) -> str:
+        width, height = self.size
+        return f"SheetResult({self.layout}, {width}x{height} PNG of {len(self.png) / 1024:.0f} KiB, {len(self.tiles)} tiles)"
 
 
 def render_sheet(inp: SheetInput, scene: Scene, *, layout: str | None = None, view="auto",
