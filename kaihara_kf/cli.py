@@ -2,7 +2,8 @@
 
 Exit status: 0 ok, 2 bad input or arguments (one line on stderr, no traceback),
 3 an archive run where some clips failed, 1 an internal error (a bug: report it;
-set ``KAIHARA_KF_DEBUG=1`` for the traceback), 130 interrupted (Ctrl-C), 143
+set ``KAIHARA_KF_DEBUG=1`` for the traceback, with the causes that one-line errors
+leave out, before the line), 130 interrupted (Ctrl-C), 143
 stopped by SIGTERM (a scheduler, ``timeout``, a container stop): both stop the
 same way, with one line saying how far a run got.
 
@@ -31,9 +32,11 @@ from .io.export import write_features, write_positions
 from .options import (OPTIONS, SERVICE_GRACE_S, SERVICE_MAX_FRAMES, SERVICE_MAX_UPLOAD_BYTES, SERVICE_TIMEOUT_S,
                       SETTINGS_GROUPS, check_option, describe)
 from .pipeline import analyze, keyframes_report, load_clip, run_features, run_kinematics, summarize, write_summary
+from .render.imagefile import image_suffixes_text
 from .resources import assets_dir
 
 PROG = "kaihara-kf"
+_IMAGE_TEXT = image_suffixes_text()
 
 
 # --- shared options -----------------------------------------------------------
@@ -53,9 +56,12 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{command + ': ' if command else ''}{message}{hint}")
 
 
-def _option_type(name: str):
+def _option_type(name: str, prog: str):
     def convert(text: str):
-        return check_option(name, text)  # a bad value: UsageError naming the option, said as its flag
+        try:
+            return check_option(name, text)
+        except UsageError as exc:  # said as its flag, with the command's help to look at
+            raise UsageError(f"{describe(exc, 'cli')} (see {prog} --help)") from None
 
     convert.__name__ = name  # argparse names the type in some messages
     return convert
@@ -72,7 +78,7 @@ def add_options(parser: argparse.ArgumentParser, groups=(), *, names=(), exclude
     for opt in OPTIONS:
         if (opt.group not in groups and opt.name not in names) or opt.name in exclude:
             continue
-        kw = {"type": _option_type(opt.name), "default": opt.default, "help": opt.help_text()}
+        kw = {"type": _option_type(opt.name, parser.prog), "default": opt.default, "help": opt.help_text()}
         if opt.minimum is not None and opt.maximum is not None:
             kw["help"] += f"; {opt.minimum:g} to {opt.maximum:g}"
         if opt.kind == "choice":
@@ -86,6 +92,17 @@ def option_values(args, groups=(), *, names=()) -> dict:
     """``{name: value}`` of the options of ``groups`` (and ``names``) present on ``args``."""
     return {o.name: getattr(args, o.name) for o in OPTIONS
             if (o.group in groups or o.name in names) and hasattr(args, o.name)}
+
+
+def _command(sub, name: str, summary: str, description: str = "") -> argparse.ArgumentParser:
+    """A subcommand: ``summary`` in the command list, and atop its ``--help`` with ``description``."""
+    text = summary[0].upper() + summary[1:] + "." + (" " + description if description else "")
+    return sub.add_parser(name, help=summary, description=text)
+
+
+def _plural(count: int, noun: str) -> str:
+    """``1 clip``, ``2 clips``."""
+    return f"{count} {noun}{'' if count == 1 else 's'}"
 
 
 def _positive_int(text: str) -> int:
@@ -132,13 +149,16 @@ def _warn(clip, limit: int = 10) -> None:
     for w in warnings[:limit]:
         print(f"{PROG}: warning: {w}", file=sys.stderr)
     if len(warnings) > limit:
-        print(f"{PROG}: warning: ... and {len(warnings) - limit} more warnings like these", file=sys.stderr)
+        print(f"{PROG}: warning: ... and {_plural(len(warnings) - limit, 'more warning')} like these",
+              file=sys.stderr)
 
 
 # --- core commands ------------------------------------------------------------
 
 def _add_select(sub) -> None:
-    p = sub.add_parser("select", help="print the logical keyframes of a clip")
+    p = _command(sub, "select", "print the logical keyframes of a clip",
+                 "One line per keyframe (frame, time), or with --json one object with the frames, "
+                 "times, the selection's parameters and the clip's warnings.")
     _add_motion_args(p)
     _add_selection_args(p)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -152,16 +172,19 @@ def _cmd_select(args) -> int:
         print(json.dumps(report))
     else:
         print(f"{report['clip']}: {report['frames']} frames at {report['fps']:g} fps, "
-              f"{report['params']['count']} keyframes")
+              f"{_plural(report['params']['count'], 'keyframe')}")
         for k, t in zip(report["keyframes"], report["times_s"]):
             print(f"{k:6d}  {t:8.3f} s")
     return 0
 
 
 def _add_positions(sub) -> None:
-    p = sub.add_parser("positions", help="write point positions (metres, +y up)")
+    p = _command(sub, "positions", "write point positions (metres, +y up)",
+                 "Every joint and end point per frame, after forward kinematics.")
     _add_motion_args(p)
-    p.add_argument("-o", "--output", required=True, metavar="OUT", help=".npz or .csv")
+    p.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="the file to write (required): .csv, a table with one row per frame; any other "
+                        "suffix, .npz with joint_names, positions (F, P, 3) and fps")
 
 
 def _cmd_positions(args) -> int:
@@ -172,9 +195,10 @@ def _cmd_positions(args) -> int:
 
 
 def _add_features(sub) -> None:
-    p = sub.add_parser("features", help="write the 17 logical features per frame (CSV, metres)")
+    p = _command(sub, "features", "write the 17 logical features per frame (CSV, metres)",
+                 "The relational features of Kaihara et al. (2007) the selection reads, one row per frame.")
     _add_motion_args(p)
-    p.add_argument("-o", "--output", required=True, metavar="OUT.csv")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.csv", help="the CSV file to write (required)")
 
 
 def _cmd_features(args) -> int:
@@ -187,15 +211,21 @@ def _cmd_features(args) -> int:
 # --- rendering commands (render, thumbnail, demo) ------------------------------
 
 def _add_render(sub) -> None:
-    p = sub.add_parser("render", help="render a contact sheet of the keyframes")
+    p = _command(sub, "render", "render a contact sheet of the keyframes",
+                 "The keyframes drawn headless (OpenGL), with the clip's facts in a header and the "
+                 "selection score below.")
     _add_motion_args(p)
     _add_selection_args(p)
-    p.add_argument("-o", "--output", required=True, metavar="SHEET.png")
+    p.add_argument("-o", "--output", required=True, metavar="SHEET",
+                   help=f"the image to write (required): {_IMAGE_TEXT}; the format follows the suffix")
     add_options(p, ("render",))
     p.add_argument("--json", action="store_true", help="also write SHEET.json beside the image")
 
 
 def _cmd_render(args) -> int:
+    from .render.imagefile import image_format
+
+    image_format(args.output)  # a suffix not written: exit 2 before any work
     summary = summarize(args.motion, **option_values(args, ("read", "select", "render")))
     _warn(summary.analysis.clip)
     out = Path(args.output)
@@ -204,17 +234,20 @@ def _cmd_render(args) -> int:
 
 
 def _add_thumbnail(sub) -> None:
-    p = sub.add_parser("thumbnail", help="small strip images of the keyframes, one per clip, and a Markdown "
-                                         "summary (for CI)")
+    p = _command(sub, "thumbnail", "small strip images of the keyframes, one per clip, and a Markdown summary "
+                                   "(for CI)",
+                 "Clips that fail are listed and the others still rendered (exit 3); see the README's "
+                 "CI section for a workflow that posts the summary.")
     p.add_argument("inputs", nargs="+", metavar="MOTION|DIR|-",
                    help=f"motion files ({formats_text()}), folders, or - for paths on standard input "
                         "(e.g. git diff --name-only; other and deleted paths are skipped with a note)")
     add_options(p, ("read",))  # --skeleton: for a single .amc input
     _add_selection_args(p)
     p.add_argument("-o", "--output", required=True, metavar="THUMB.png|DIR",
-                   help="the image for one input file; a folder (OUT/<path>.png per clip) otherwise")
+                   help=f"(required) for one input file, the image ({_IMAGE_TEXT}: the format follows the "
+                        "suffix); otherwise a folder, OUT/<path>.png per clip")
     p.add_argument("--markdown", metavar="FILE", help="also write a Markdown summary table (image, clip, frames, "
-                                                      "duration, keyframes, warnings; failures)")
+                                                      "duration, keyframes, warnings; failures) (default: none)")
     p.add_argument("--image-url", metavar="BASE", help="in the Markdown, link images as BASE/<path>.png "
                                                        "(default: relative to FILE)")
     add_options(p, names=("view", "backend"))
@@ -235,10 +268,13 @@ def _cmd_thumbnail(args) -> int:
 
 
 def _add_demo(sub) -> None:
-    p = sub.add_parser("demo", help="the archive runner over the built-in sample in assets/ (ends with index.html)")
-    p.add_argument("-o", "--output", default="demo-out", metavar="DIR")
+    p = _command(sub, "demo", "the archive runner over the built-in sample (ends with index.html)",
+                 "Summarises the sample clips shipped with the package into DIR and prints the path of "
+                 "the gallery's index.html.")
+    p.add_argument("-o", "--output", default="demo-out", metavar="DIR", help="output folder (default demo-out)")
     add_options(p, names=("workers", "backend"))
     p.add_argument("--force", action="store_true", help="re-render even if DIR is up to date")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr (errors still)")
     p.add_argument("--assets", metavar="DIR", help=argparse.SUPPRESS)  # tests point it at other samples
 
 
@@ -250,7 +286,8 @@ def _cmd_demo(args) -> int:
         raise UsageError(f"no sample clips ({formats_text()}) in {assets}: "
                          f"reinstall kaihara_kf (pip install --force-reinstall kaihara_kf)")
     try:
-        result = run_archive(assets, args.output, workers=args.workers, force=args.force, backend=args.backend)
+        result = run_archive(assets, args.output, workers=args.workers, force=args.force, backend=args.backend,
+                             progress=not args.quiet)
     except ArchiveInterrupted as exc:
         return _interrupted(args, f"interrupted {exc}")
     _report_failures(result)
@@ -261,14 +298,16 @@ def _cmd_demo(args) -> int:
 # --- archive ------------------------------------------------------------------
 
 def _add_archive(sub) -> None:
-    p = sub.add_parser("archive", help="summarise every clip under SRC into OUT (resumable, parallel)",
-                       description="Summarise every clip under SRC into OUT. The reader and selection "
-                                   "options apply to every clip; a kaihara.toml in a folder of SRC sets "
-                                   "them (same names, e.g. unit = \"cm\") for that folder and below, "
-                                   "the nearest file winning.")
-    p.add_argument("src", metavar="SRC")
-    p.add_argument("out", metavar="OUT")
+    p = _command(sub, "archive", "summarise every clip under SRC into OUT (resumable, parallel)",
+                 "The reader and selection options apply to every clip; a kaihara.toml in a folder of "
+                 "SRC sets them (same names, e.g. unit = \"cm\") for that folder and below, the nearest "
+                 "file winning. OUT ends with a browsable index.html.")
+    p.add_argument("src", metavar="SRC", help="the folder of motion files to walk")
+    p.add_argument("out", metavar="OUT", nargs="?", help="the output folder (or give it as -o OUT)")
+    p.add_argument("-o", "--output", metavar="OUT", help="the output folder (required, here or as the second "
+                                                         "argument)")
     p.add_argument("--force", action="store_true", help="redo clips that are up to date")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr (failures still)")
     # The run's own flags (workers, scheduler, limits), the scene and backend, then the
     # reader and selection options for every clip (kaihara.toml overrides them per folder).
     add_options(p, ("run",), names=("scene", "backend"))
@@ -278,11 +317,19 @@ def _add_archive(sub) -> None:
 def _cmd_archive(args) -> int:
     from .archive import ArchiveInterrupted, run_archive  # the archive shell: see the module docstring
 
+    if args.out is not None and args.output is not None and args.out != args.output:
+        raise UsageError(f"archive: OUT given twice ({args.out} and -o {args.output}); give one "
+                         f"(see {PROG} archive --help)")
+    out = args.output if args.output is not None else args.out
+    if out is None:
+        raise UsageError(f"archive: the following arguments are required: OUT (or -o OUT) "
+                         f"(see {PROG} archive --help)")
     try:
-        result = run_archive(args.src, args.out, workers=args.workers, scheduler=args.scheduler,
+        result = run_archive(args.src, out, workers=args.workers, scheduler=args.scheduler,
                              scene=args.scene, force=args.force, backend=args.backend,
                              options=option_values(args, SETTINGS_GROUPS), timeout_s=args.timeout,
-                             max_bytes=int(args.max_mb * 1024 * 1024), max_frames=args.max_frames)
+                             max_bytes=int(args.max_mb * 1024 * 1024), max_frames=args.max_frames,
+                             progress=not args.quiet)
     except ArchiveInterrupted as exc:
         return _interrupted(args, f"interrupted {exc}")
     _report_failures(result)
@@ -295,7 +342,8 @@ def _report_failures(result, limit: int = 20) -> None:
     for rec in failed[:limit]:
         print(f"{PROG}: failed: {rec.error}", file=sys.stderr)
     if len(failed) > limit:
-        print(f"{PROG}: ... and {len(failed) - limit} more failed clips (see {result.manifest})", file=sys.stderr)
+        print(f"{PROG}: ... and {_plural(len(failed) - limit, 'more failed clip')} (see {result.manifest})",
+              file=sys.stderr)
 
 
 # --- service ------------------------------------------------------------------
@@ -311,7 +359,9 @@ def _add_serve(sub) -> None:
         return value
 
     mb = 1024 * 1024
-    p = sub.add_parser("serve", help="run the HTTP service (needs the 'service' extra)")
+    p = _command(sub, "serve", "run the HTTP service (needs the 'service' extra)",
+                 "POST /v1/summary and /v1/keyframes take a motion upload; / is an upload page and "
+                 "/docs the API. Stops on SIGTERM or Ctrl-C after the requests in flight (--grace).")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
     p.add_argument("--workers", type=_positive_int, metavar="N", help="render worker processes (default: CPU count)")
@@ -321,7 +371,8 @@ def _add_serve(sub) -> None:
                    help=f"longest accepted clip in frames (default {SERVICE_MAX_FRAMES:,})")
     p.add_argument("--timeout", type=_positive_float, default=SERVICE_TIMEOUT_S, metavar="S",
                    help=f"per-request time limit in seconds; past it 503/504 (default {SERVICE_TIMEOUT_S:g})")
-    p.add_argument("--log-level", choices=("critical", "error", "warning", "info", "debug"), default="info")
+    p.add_argument("--log-level", choices=("critical", "error", "warning", "info", "debug"), default="info",
+                   help="server log level (default info)")
     p.add_argument("--log-format", choices=("text", "json"), default="text",
                    help="access log lines: text, or one JSON object per line (default text)")
     p.add_argument("--grace", type=_positive_float, default=SERVICE_GRACE_S, metavar="S",
@@ -344,7 +395,8 @@ def _cmd_serve(args) -> int:
 
 
 def _add_inspect(sub) -> None:
-    p = sub.add_parser("inspect", help="show what was resolved: landmarks, unit, up axis, fps, calibration, body")
+    p = _command(sub, "inspect", "show what was resolved: landmarks, unit, up axis, fps, calibration, body",
+                 "What the reader made of a file, for a rig that renders wrong or a guess to check.")
     _add_motion_args(p)
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
@@ -411,6 +463,23 @@ def _interrupted(args, line: str) -> int:
     return stop.exit_code if stop is not None else 130
 
 
+def _print_traceback(exc: BaseException) -> None:
+    """The traceback with every cause on stderr (``KAIHARA_KF_DEBUG=1``).
+
+    Errors are raised ``from None`` so that users read one line; for the person
+    debugging, the exception that led to one is shown all the same.
+    """
+    import traceback
+
+    seen: set[int] = set()
+    link: BaseException | None = exc
+    while link is not None and id(link) not in seen:
+        seen.add(id(link))
+        link.__suppress_context__ = False
+        link = link.__cause__ or link.__context__
+    traceback.print_exception(exc, file=sys.stderr)
+
+
 def main(argv=None) -> int:
     stop = _Stop()
     try:
@@ -421,6 +490,8 @@ def main(argv=None) -> int:
             args._stop = stop
             return int(getattr(sys.modules[__name__], f"_cmd_{args.command}")(args) or 0)
     except KaiharaError as exc:
+        if os.environ.get("KAIHARA_KF_DEBUG"):
+            _print_traceback(exc)
         print(f"{PROG}: error: {describe(exc, 'cli')}", file=sys.stderr)
         return exc.exit_code
     except SystemExit as exc:  # --help, --version: argparse's own exit
@@ -432,7 +503,7 @@ def main(argv=None) -> int:
         return 0
     except Exception as exc:  # a bug, not bad input: still one line unless debugging
         if os.environ.get("KAIHARA_KF_DEBUG"):
-            raise
+            _print_traceback(exc)
         print(f"{PROG}: internal error: {type(exc).__name__}: {exc} "
               f"(set KAIHARA_KF_DEBUG=1 for the traceback and please report it)", file=sys.stderr)
         return 1

@@ -219,14 +219,17 @@ OPTIONS: tuple[Option, ...] = (
     Option("fps", "float", "read", "frame rate (AMC default 120)", "HZ", minimum=FPS_RANGE[0], maximum=FPS_RANGE[1]),
     Option("unit", "unit", "read", f"length unit: {_UNIT_HELP} (default: guessed)", "UNIT"),
     Option("up", "choice", "read", "up axis (default: detected)", choices=UP_AXES),
-    Option("mapping", "path", "read", "TOML landmark mapping file for joint names it cannot resolve", "TOML",
+    Option("mapping", "path", "read", "TOML landmark mapping file for joint names it cannot resolve "
+           "(default: none, the landmarks found from names and shape)", "TOML",
            shells=_CLI_ONLY),
-    Option("method", "choice", "select", "keyframe selection method", choices=_methods),
+    Option("method", "choice", "select", "keyframe selection method (default logical)", choices=_methods),
     Option("count", "int", "select", "number of keyframes (default: adaptive)", "N",
            minimum=COUNT_RANGE[0], maximum=COUNT_RANGE[1]),
-    Option("delta", "float", "select", "smoothing width δ in frames", "F",
+    Option("delta", "float", "select", "smoothing width δ in frames, for the kaihara method "
+           "(default: 0.15 s of frames)", "F",
            minimum=WIDTH_RANGE[0], maximum=WIDTH_RANGE[1]),
-    Option("gamma", "float", "select", "pull-back width γ in frames", "F",
+    Option("gamma", "float", "select", "pull-back width γ in frames, for the kaihara method "
+           "(default: 0.1 s of frames)", "F",
            minimum=WIDTH_RANGE[0], maximum=WIDTH_RANGE[1]),
     Option("scene", "str", "render", "render preset: a name in scenes/ (default, thumbnail, card, ...) "
            "or a .toml file", "NAME|PATH", default="default"),
@@ -234,13 +237,14 @@ OPTIONS: tuple[Option, ...] = (
            "overlay: one image along the path of travel; card: the 6 most important poses "
            "(default: the scene's)", choices=LAYOUTS, shells=("cli", "service")),
     Option("view", "str", "render", "camera: auto (chosen from the motion), front, side, top or "
-           "azimuth,elevation in degrees", "auto|front|side|top|AZ,EL", default="auto", shells=("cli", "service")),
+           "azimuth,elevation in degrees (default auto)", "auto|front|side|top|AZ,EL", default="auto", shells=("cli", "service")),
     Option("backend", "choice", "render", f"offscreen OpenGL (default {DEFAULT_BACKEND})", choices=OFFERED_BACKENDS,
            shells=_CLI_ONLY),
     # How an archive run goes (flags of `archive`, not kaihara.toml keys).
     Option("workers", "int", "run", "local worker processes (default: one per core)", "N", minimum=1,
            shells=_CLI_ONLY),
-    Option("scheduler", "str", "run", "existing Dask scheduler, e.g. tcp://127.0.0.1:8786", "ADDRESS",
+    Option("scheduler", "str", "run", "existing Dask scheduler, e.g. tcp://127.0.0.1:8786 "
+           "(default: a cluster of local worker processes)", "ADDRESS",
            shells=_CLI_ONLY),
     Option("timeout", "float", "run", "per-clip time limit in seconds; past it the clip fails alone "
            "(default {default:g})", "S", minimum=1e-3, default=ARCHIVE_TIMEOUT_S, shells=_CLI_ONLY),

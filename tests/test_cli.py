@@ -313,7 +313,8 @@ def test_errors_name_the_flag_that_fixes_them(cmu_bvh_dir, cmu_dir, tmp_path, ca
     _, _, err = _main(capsys, "select", bvh)
     assert _one_error_line(err).endswith("Frame Time: 0; give the frame rate (--fps)")
     code, _, err = _main(capsys, "select", bvh, "--fps", "0")  # about the value given: the flag leads
-    assert code == 2 and _one_error_line(err) == "kaihara-kf: error: --fps: must be from 1 to 10000, got 0"
+    assert code == 2 and _one_error_line(err) == ("kaihara-kf: error: --fps: must be from 1 to 10000, got 0 "
+                                                  "(see kaihara-kf select --help)")
     (tmp_path / "77_01.amc").write_bytes((cmu_dir / "02_01.amc").read_bytes())
     _, _, err = _main(capsys, "select", tmp_path / "77_01.amc")
     assert _one_error_line(err).endswith("name its .asf skeleton (--skeleton)")
