@@ -2,7 +2,8 @@
 # Include from .gitlab-ci.yml (include: local: examples/ci/gitlab-ci.yml) or copy the jobs.
 # The images and summary.md are exposed in the merge request widget ("keyframe thumbnails").
 # To also post the table as a merge-request note, add a masked CI/CD variable
-# THUMBS_API_TOKEN (a project access token with the api scope).
+# THUMBS_API_TOKEN (a project access token with the api scope and the Reporter role,
+# the least that may write notes); only the note job sees it in use.
 stages:
   - thumbnails
   - report
@@ -22,9 +23,11 @@ keyframe-thumbnails:
     - apt-get update && apt-get install -y --no-install-recommends git libosmesa6 fonts-dejavu-core
     - pip install '.[render]'   # or the published package with the render extra
   script:
-    # Links in summary.md point at this job's artifacts, so the note renders the images.
+    # Three dots: what the merge request changed since the merge base, never what changed on
+    # the target branch since. Links in summary.md point at this job's artifacts, so the
+    # note renders the images.
     - >
-      git diff --name-only --diff-filter=ACMR "$CI_MERGE_REQUEST_DIFF_BASE_SHA" "$CI_COMMIT_SHA"
+      git diff --name-only --diff-filter=ACMR "$CI_MERGE_REQUEST_DIFF_BASE_SHA...$CI_COMMIT_SHA"
       | kaihara-kf thumbnail - -o thumbs --markdown thumbs/summary.md
       --image-url "$CI_PROJECT_URL/-/jobs/$CI_JOB_ID/artifacts/raw/thumbs"
   allow_failure:
