@@ -1,6 +1,6 @@
 # One command each: `make demo` (set up + summarise the built-in sample),
 # `make test` (set up + run the tests). `make bench` prints the benchmark tables.
-.PHONY: setup demo test wheel-check bench
+.PHONY: setup demo test wheel-check deps-check bench
 setup:
 	@tools/setup.sh
 
@@ -13,6 +13,11 @@ test: setup
 # The sdist -> wheel -> fresh venv outside the checkout -> commands + tests (CI runs it).
 wheel-check: setup
 	tools/check_wheel.sh
+
+# The dependency ranges at both ends: the wheel with the newest and with the lowest
+# versions they allow, commands + the wheel-level tests on each (CI runs it).
+deps-check: setup
+	tools/check_deps.sh
 
 bench: setup
 	.venv/bin/python benchmarks/bench_core.py
