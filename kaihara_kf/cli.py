@@ -29,8 +29,7 @@ from . import __version__
 from .errors import KaiharaError, UsageError
 from .io import formats_text, is_motion
 from .io.export import write_features, write_positions
-from .options import (OPTIONS, SERVICE_GRACE_S, SERVICE_MAX_FRAMES, SERVICE_MAX_UPLOAD_BYTES, SERVICE_TIMEOUT_S,
-                      SETTINGS_GROUPS, check_option, describe)
+from .options import OPTIONS, SETTINGS_GROUPS, check_option, describe
 from .pipeline import analyze, keyframes_report, load_clip, run_features, run_kinematics, summarize, write_summary
 from .render.imagefile import image_suffixes_text
 from .resources import assets_dir
@@ -107,26 +106,6 @@ def _command(sub, name: str, summary: str, description: str = "") -> argparse.Ar
 def _plural(count: int, noun: str) -> str:
     """``1 clip``, ``2 clips``."""
     return f"{count} {noun}{'' if count == 1 else 's'}"
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text[:40]}'") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text[:40]}'") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got '{text[:40]}'")
-    return value
 
 
 def _add_motion_args(p: argparse.ArgumentParser) -> None:
@@ -353,38 +332,12 @@ def _report_failures(result, limit: int = 20) -> None:
 # --- service ------------------------------------------------------------------
 
 def _add_serve(sub) -> None:
-    def _port(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a port number, got '{text}'") from None
-        if not 0 <= value <= 65535:
-            raise argparse.ArgumentTypeError(f"must be from 0 to 65535, got {value}")
-        return value
+    from .service.flags import add_access_flags, add_server_flags  # the service's settings, beside it
 
-    mb = 1024 * 1024
     p = _command(sub, "serve", "run the HTTP service (needs the 'service' extra)",
                  "POST /v1/summary and /v1/keyframes take a motion upload; / is an upload page and "
                  "/docs the API. Stops on SIGTERM or Ctrl-C after the requests in flight (--grace).")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
-    p.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
-    p.add_argument("--workers", type=_positive_int, metavar="N", help="render worker processes (default: CPU count)")
-    p.add_argument("--max-upload-mb", type=_positive_float, default=SERVICE_MAX_UPLOAD_BYTES / mb, metavar="MB",
-                   help=f"largest accepted request body (default {SERVICE_MAX_UPLOAD_BYTES / mb:g})")
-    p.add_argument("--max-frames", type=_positive_int, default=SERVICE_MAX_FRAMES, metavar="N",
-                   help=f"longest accepted clip in frames (default {SERVICE_MAX_FRAMES:,})")
-    p.add_argument("--timeout", type=_positive_float, default=SERVICE_TIMEOUT_S, metavar="S",
-                   help=f"per-request time limit in seconds; past it 503/504 (default {SERVICE_TIMEOUT_S:g})")
-    p.add_argument("--log-level", choices=("critical", "error", "warning", "info", "debug"), default="info",
-                   help="server log level (default info)")
-    p.add_argument("--log-format", choices=("text", "json"), default="text",
-                   help="access log lines: text, or one JSON object per line (default text)")
-    p.add_argument("--grace", type=_positive_float, default=SERVICE_GRACE_S, metavar="S",
-                   help=f"on SIGTERM/SIGINT, seconds requests in flight may take to finish (default {SERVICE_GRACE_S:g})")
-    p.add_argument("--root-path", default="", metavar="PREFIX",
-                   help="URL prefix a reverse proxy serves this under, e.g. /kaihara (default: none)")
-    from .service.flags import add_access_flags  # tokens, per-client limits, TLS
-
+    add_server_flags(p)
     add_access_flags(p)
 
 

@@ -1,4 +1,4 @@
-"""The ``serve`` command's access and TLS flags: one function adds them, one reads them.
+"""The ``serve`` command's flags: the server's (address, limits, logs) and access and TLS.
 
 Kept here, not in the CLI module, so the service's settings live beside the service
 (:class:`.config.ServiceConfig` fields of the same meaning). No web imports.
@@ -10,7 +10,7 @@ import argparse
 import math
 import os
 
-__all__ = ["TOKENS_ENV", "add_access_flags", "access_settings"]
+__all__ = ["TOKENS_ENV", "add_server_flags", "add_access_flags", "access_settings"]
 
 #: Where ``--tokens`` comes from when the flag is not given.
 TOKENS_ENV = "KAIHARA_KF_TOKENS_FILE"
@@ -29,6 +29,61 @@ def _positive(kind):
 
     convert.__name__ = kind.__name__
     return convert
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text[:40]}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text[:40]}'") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got '{text[:40]}'")
+    return value
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got '{text}'") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be from 0 to 65535, got {value}")
+    return value
+
+
+def add_server_flags(p: argparse.ArgumentParser) -> None:
+    """Add ``--host --port --workers --max-upload-mb --max-frames --timeout --log-level --log-format
+    --grace --root-path`` (defaults from :mod:`kaihara_kf.options`)."""
+    from ..options import SERVICE_GRACE_S, SERVICE_MAX_FRAMES, SERVICE_MAX_UPLOAD_BYTES, SERVICE_TIMEOUT_S
+
+    mb = 1024 * 1024
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
+    p.add_argument("--workers", type=_positive_int, metavar="N", help="render worker processes (default: CPU count)")
+    p.add_argument("--max-upload-mb", type=_positive_float, default=SERVICE_MAX_UPLOAD_BYTES / mb, metavar="MB",
+                   help=f"largest accepted request body (default {SERVICE_MAX_UPLOAD_BYTES / mb:g})")
+    p.add_argument("--max-frames", type=_positive_int, default=SERVICE_MAX_FRAMES, metavar="N",
+                   help=f"longest accepted clip in frames (default {SERVICE_MAX_FRAMES:,})")
+    p.add_argument("--timeout", type=_positive_float, default=SERVICE_TIMEOUT_S, metavar="S",
+                   help=f"per-request time limit in seconds; past it 503/504 (default {SERVICE_TIMEOUT_S:g})")
+    p.add_argument("--log-level", choices=("critical", "error", "warning", "info", "debug"), default="info",
+                   help="server log level (default info)")
+    p.add_argument("--log-format", choices=("text", "json"), default="text",
+                   help="access log lines: text, or one JSON object per line (default text)")
+    p.add_argument("--grace", type=_positive_float, default=SERVICE_GRACE_S, metavar="S",
+                   help=f"on SIGTERM/SIGINT, seconds requests in flight may take to finish (default {SERVICE_GRACE_S:g})")
+    p.add_argument("--root-path", default="", metavar="PREFIX",
+                   help="URL prefix a reverse proxy serves this under, e.g. /kaihara (default: none)")
 
 
 def _address_list(text: str) -> tuple[str, ...]:
