@@ -146,10 +146,15 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
         prev = previous_records(run.out)
         _sweep(run.out, run.src, clips, prev)
         records, todo = _plan(run, clips, {} if force else prev, options_key(scene_obj, backend))
-        say(f"{plural(len(clips), 'clip')} under {run.src}, {len(todo)} to render")
         engine = None
-        if todo:
-            engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips))
+        try:  # from the line on: a stop right after it (the cluster starts then) is a stop of the run
+            say(f"{plural(len(clips), 'clip')} under {run.src}, {len(todo)} to render")
+            if todo:
+                engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips))
+        except ArchiveInterrupted:
+            raise
+        except KeyboardInterrupt:
+            raise _stopped(len(records), len(clips)) from None
         ordered = [records[c.source] for c in clips if c.source in records]
         manifest, index = _write_index(run, ordered, scene)
 
@@ -247,6 +252,10 @@ def _plan(run: _Run, clips, prev: dict, base_key: dict):
     return records, todo
 
 
+def _stopped(done: int, total: int) -> ArchiveInterrupted:
+    return ArchiveInterrupted(f"after {done} of {plural(total, 'clip')}; run the same command again to finish the rest")
+
+
 def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: float, *, total: int):
     """Run the clips to render on the cluster, storing and journaling each as it finishes."""
     bar = Progress(len(todo), say.stream, interval) if say.on else None
@@ -271,8 +280,7 @@ def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: floa
         if bar is not None:
             bar.close()
             bar = None
-        raise ArchiveInterrupted(f"after {len(records)} of {plural(total, 'clip')}; "
-                                 f"run the same command again to finish the rest") from None
+        raise _stopped(len(records), total) from None
     finally:
         if bar is not None:
             bar.close()
