@@ -26,10 +26,10 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .errors import KaiharaError, UsageError
+from .errors import KaiharaError, UsageError, full_traceback
 from .io import formats_text, is_motion
 from .io.export import write_features, write_positions
-from .options import OPTIONS, SETTINGS_GROUPS, check_option, describe
+from .options import OPTIONS, SETTINGS_GROUPS, check_option, describe, option
 from .pipeline import analyze, keyframes_report, load_clip, run_features, run_kinematics, summarize, write_summary
 from .render.imagefile import image_suffixes_text
 from .resources import assets_dir
@@ -284,8 +284,9 @@ def _add_archive(sub) -> None:
     p = _command(sub, "archive", "summarise every clip under SRC into OUT (resumable, parallel)",
                  "The reader and selection options apply to every clip; a kaihara.toml in a folder of "
                  "SRC sets them (same names, e.g. unit = \"cm\") for that folder and below, the nearest "
-                 "file winning. OUT ends with a browsable index.html.")
-    p.add_argument("src", metavar="SRC", help="the folder of motion files to walk")
+                 "file winning. OUT ends with a browsable index.html. SRC and OUT may be URLs of object "
+                 "storage (s3://bucket/prefix, with the s3 extra).")
+    p.add_argument("src", metavar="SRC", help="the folder of motion files to walk (or an object-storage URL)")
     p.add_argument("out", metavar="OUT", nargs="?", help="the output folder (or give it as -o OUT)")
     p.add_argument("-o", "--output", metavar="OUT", help="the output folder (required, here or as the second "
                                                          "argument)")
@@ -293,26 +294,26 @@ def _add_archive(sub) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr (failures still)")
     # The run's own flags (workers, scheduler, limits), the scene and backend, then the
     # reader and selection options for every clip (kaihara.toml overrides them per folder).
-    add_options(p, ("run",), names=("scene", "backend"))
+    add_options(p, ("run",), names=("scene", "backend"), exclude=("storage_option",))
     add_options(p, SETTINGS_GROUPS)
+    store = option("storage_option")  # repeatable, so not through add_options
+    p.add_argument(store.flag, dest=store.name, action="append", default=[], metavar=store.metavar,
+                   help=store.help_text())
 
 
 def _cmd_archive(args) -> int:
     from .archive import ArchiveInterrupted, run_archive  # the archive shell: see the module docstring
+    from .archive.storage import parse_storage_options
 
-    if args.out is not None and args.output is not None and args.out != args.output:
-        raise UsageError(f"archive: OUT given twice ({args.out} and -o {args.output}); give one "
-                         f"(see {PROG} archive --help)")
     out = args.output if args.output is not None else args.out
-    if out is None:
-        raise UsageError(f"archive: the following arguments are required: OUT (or -o OUT) "
-                         f"(see {PROG} archive --help)")
+    if out is None or args.out not in (None, out):
+        raise UsageError(f"archive: give OUT once, as the second argument or as -o OUT (see {PROG} archive --help)")
     try:
         result = run_archive(args.src, out, workers=args.workers, scheduler=args.scheduler,
                              scene=args.scene, force=args.force, backend=args.backend,
                              options=option_values(args, SETTINGS_GROUPS), timeout_s=args.timeout,
                              max_bytes=int(args.max_mb * 1024 * 1024), max_frames=args.max_frames,
-                             progress=not args.quiet)
+                             progress=not args.quiet, storage_options=parse_storage_options(args.storage_option))
     except ArchiveInterrupted as exc:
         return _interrupted(args, f"interrupted {exc}")
     _report_failures(result)
@@ -366,9 +367,47 @@ def _cmd_inspect(args) -> int:
     return 0
 
 
+# --- diff -----------------------------------------------------------------------
+
+def _add_diff(sub) -> None:
+    from .diff.command import add_diff_arguments  # light; the diff stack loads when the command runs
+
+    p = _command(sub, "diff", "what changed between two versions of a motion (exit 0 same, 1 different)",
+                 "Compare two versions of a motion (any formats the readers take; skeletons are found beside "
+                 "each motion), or with --base every changed clip against its version in a folder or a git "
+                 "revision. Exit 0 the same motion within the tolerance, 1 different, 2 bad input; with "
+                 "--base 3 when a clip could not be read.")
+    add_diff_arguments(p, add_options)
+
+
+def _cmd_diff(args) -> int:
+    from .diff.command import run_diff  # the diff shell: kaihara_kf/diff/command.py
+
+    return run_diff(args)
+
+
+# --- search (kaihara_kf.content.command) -----------------------------------------
+
+def _add_search(sub) -> None:
+    from .content.command import add_search_arguments  # light; the index loads when the command runs
+
+    p = _command(sub, "search", "rank an archive's clips by similarity to one of them, filtered by tags",
+                 "Rank the clips of an archive run's output folder by how alike their motion is to one "
+                 "clip's (the clip itself left out), keeping only clips with every --tag given. Without "
+                 "--like: list the clips with the tags.")
+    add_search_arguments(p)
+
+
+def _cmd_search(args) -> int:
+    from .content.command import run_search
+
+    return run_search(args.out, like=args.like, tags=args.tag, limit=args.limit, as_json=args.json)
+
+
 # --- entry point --------------------------------------------------------------
 
-_COMMANDS = ("select", "positions", "features", "render", "thumbnail", "demo", "archive", "serve", "inspect")
+_COMMANDS = ("select", "positions", "features", "render", "thumbnail", "demo", "archive", "serve", "inspect",
+             "diff", "search")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -420,27 +459,18 @@ def _interrupted(args, line: str) -> int:
     return stop.exit_code if stop is not None else 130
 
 
-def _print_traceback(exc: BaseException) -> None:
-    """The traceback with every cause on stderr (``KAIHARA_KF_DEBUG=1``).
-
-    Errors are raised ``from None`` so that users read one line; for the person
-    debugging, the exception that led to one is shown all the same.
-    """
-    import traceback
-
-    seen: set[int] = set()
-    link: BaseException | None = exc
-    while link is not None and id(link) not in seen:
-        seen.add(id(link))
-        link.__suppress_context__ = False
-        link = link.__cause__ or link.__context__
-    traceback.print_exception(exc, file=sys.stderr)
+#: Exit status of an internal error (a bug): 1, except for ``diff``, whose 1 means "different"
+#: (as ``diff``'s does): there a bug exits 70 (sysexits' EX_SOFTWARE), so CI tells them apart.
+INTERNAL_ERROR = 1
+INTERNAL_ERROR_DIFF = 70
 
 
 def main(argv=None) -> int:
     stop = _Stop()
+    command = None
     try:
         args = build_parser().parse_args(argv)
+        command = args.command
         if args.command == "serve":
             return int(_cmd_serve(args) or 0)
         with stop:
@@ -448,7 +478,7 @@ def main(argv=None) -> int:
             return int(getattr(sys.modules[__name__], f"_cmd_{args.command}")(args) or 0)
     except KaiharaError as exc:
         if os.environ.get("KAIHARA_KF_DEBUG"):
-            _print_traceback(exc)
+            print(full_traceback(exc), end="", file=sys.stderr)
         print(f"{PROG}: error: {describe(exc, 'cli')}", file=sys.stderr)
         return exc.exit_code
     except SystemExit as exc:  # --help, --version: argparse's own exit
@@ -460,10 +490,10 @@ def main(argv=None) -> int:
         return 0
     except Exception as exc:  # a bug, not bad input: still one line unless debugging
         if os.environ.get("KAIHARA_KF_DEBUG"):
-            _print_traceback(exc)
+            print(full_traceback(exc), end="", file=sys.stderr)
         print(f"{PROG}: internal error: {type(exc).__name__}: {exc} "
               f"(set KAIHARA_KF_DEBUG=1 for the traceback and please report it)", file=sys.stderr)
-        return 1
+        return INTERNAL_ERROR_DIFF if command == "diff" else INTERNAL_ERROR
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -46,6 +46,7 @@ __all__ = [
     "RenderBackendError",
     "OutputError",
     "NumericError",
+    "full_traceback",
 ]
 
 
@@ -168,3 +169,20 @@ class NumericError(KaiharaError):
 
 def _basename(path: str) -> str:
     return path.replace("\\", "/").rsplit("/", 1)[-1]
+
+
+def full_traceback(exc: BaseException) -> str:
+    """The traceback of ``exc`` with every exception that led to it (``KAIHARA_KF_DEBUG=1``).
+
+    Errors are raised ``from None`` so that users read one line; for the person
+    debugging, the exception behind one is shown all the same.
+    """
+    import traceback
+
+    seen: set[int] = set()
+    link: BaseException | None = exc
+    while link is not None and id(link) not in seen:
+        seen.add(id(link))
+        link.__suppress_context__ = False
+        link = link.__cause__ or link.__context__
+    return "".join(traceback.format_exception(exc))

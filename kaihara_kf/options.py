@@ -35,6 +35,7 @@ __all__ = [
     "FPS_RANGE", "WIDTH_RANGE", "COUNT_RANGE", "METRES_PER_UNIT_RANGE",
     "MAX_ADAPTIVE_COUNT", "MAX_REQUEST_COUNT", "MAX_GHOSTS",
     "ARCHIVE_TIMEOUT_S", "ARCHIVE_MAX_BYTES", "ARCHIVE_MAX_FRAMES", "SETTINGS_FILE", "SETTINGS_GROUPS",
+    "DIFF_TOLERANCE_M",
     "SERVICE_MAX_UPLOAD_BYTES", "SERVICE_MAX_FRAMES", "SERVICE_TIMEOUT_S", "SERVICE_GRACE_S",
     "SHELLS", "Option", "OPTIONS", "option", "names", "check_option", "RequestOptions",
     "spelling", "describe",
@@ -131,6 +132,8 @@ SERVICE_MAX_UPLOAD_BYTES = 50 * 1024 * 1024
 SERVICE_MAX_FRAMES = 100_000
 SERVICE_TIMEOUT_S = 120.0
 SERVICE_GRACE_S = 30.0
+#: ``diff``: the largest deviation that is still the same motion (metres).
+DIFF_TOLERANCE_M = 0.01
 #: The archive's per-folder settings file, and the option groups it may set.
 SETTINGS_FILE = "kaihara.toml"
 SETTINGS_GROUPS: tuple[str, ...] = ("read", "select")
@@ -178,7 +181,8 @@ class Option:
     name : the Python keyword and service field (``delta``); the CLI flag is :attr:`flag`.
     kind : 'int' | 'float' | 'str' | 'choice' | 'unit' | 'path' | 'bool'
     group : 'read' | 'select' | 'render' — which stage takes it — or 'run' (how an
-        archive run goes: workers, limits).
+        archive run goes: workers, limits), 'diff' (how two versions are compared) or
+        'search' (querying an archive's output).
     help : one line; ``{default}`` in it is filled from ``default`` (``{default:g}``
         and the like work), so help never restates a constant.
     choices : allowed values for 'choice' (a callable returning them, for lazy tables).
@@ -207,6 +211,12 @@ class Option:
 
     def help_text(self) -> str:
         return self.help.format(default=self.default)
+
+
+def _tags() -> tuple[str, ...]:
+    from .content.tags import TAG_NAMES  # lazily: numpy behind it
+
+    return TAG_NAMES
 
 
 def _methods() -> tuple[str, ...]:
@@ -260,6 +270,23 @@ OPTIONS: tuple[Option, ...] = (
            shells=("cli", "service")),
     Option("ghosts", "int", "render", "faded in-between poses per tile, or per gap in the overlay (default: the "
            "scene's, 0)", "N", minimum=0, maximum=MAX_GHOSTS, shells=("cli", "service")),
+    # How `diff` compares two versions of a motion.
+    Option("tolerance", "float", "diff", "largest joint deviation, in metres, that is still the same motion "
+           "(default {default:g})", "M", minimum=1e-6, maximum=100.0, default=DIFF_TOLERANCE_M, shells=("cli",)),
+    Option("base", "str", "diff", "compare each clip with its version in this folder or git revision "
+           "(git cat-file: no network; default: none, the two files given)", "DIR|REV", shells=("cli",)),
+    # Searching an archive's output (`search`).
+    Option("like", "str", "search", "a clip of the archive: its path under the archived folder "
+           "(e.g. subjects/02/02_01.amc) or its name when only one clip has it (default: none, list by tags)",
+           "CLIP", shells=("cli",)),
+    Option("tag", "choice", "search", "keep clips that have this tag (repeat for several: all must hold; "
+           "default: any)",
+           choices=_tags, shells=("cli",)),
+    # SRC and OUT as URLs of object storage (s3://...): fsspec's options, repeatable, never shown.
+    Option("storage_option", "str", "run", "an fsspec storage option for SRC and OUT URLs, e.g. "
+           "endpoint_url=http://127.0.0.1:9000 or client_kwargs.region_name=eu-west-1 (repeatable; "
+           "credentials are better left to the environment or the store's config files; default: none)", "KEY=VALUE",
+           shells=_CLI_ONLY),
 )
 
 _BY_NAME = {o.name: o for o in OPTIONS}

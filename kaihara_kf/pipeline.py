@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any, Union
 import numpy as np
 
 from .calibration import calibration_warning, detect_calibration_frames
+from .content import content_report
 from .errors import NumericError
 from .events import detect_events
 from .features import compute_features
@@ -252,7 +253,8 @@ analyse_file = analyze_file
 
 
 def keyframes_report(analysis: Analysis) -> dict:
-    """The JSON-able keyframe summary shared by ``select --json``, sidecars and the service."""
+    """The JSON-able keyframe summary shared by ``select --json``, sidecars and the service; ``content``
+    is the clip's tags, measures and descriptor (:func:`kaihara_kf.content.content_report`)."""
     clip, sel = analysis.clip, analysis.selection
     return {
         "clip": clip.name,
@@ -274,6 +276,8 @@ def keyframes_report(analysis: Analysis) -> dict:
         "ground_m": round(float(analysis.features.ground), 6),
         "calibration_frames": int(analysis.calibration_frames),
         "warnings": list(clip.warnings) + list(getattr(sel, "warnings", ())),
+        # What the body does: tags, measures, descriptor (kaihara_kf.content); a few ms per clip.
+        "content": content_report(analysis),
     }
 
 
@@ -331,6 +335,8 @@ class Summary:
     analysis: Analysis
     png: bytes
     sidecar: dict
+    #: (H, W, 3) uint8, the sheet's pixels (the archive scales its thumbnail from them), or None.
+    rgb: np.ndarray | None = None
 
     def _repr_png_(self) -> bytes:
         """Jupyter shows a summary as its sheet."""
@@ -386,7 +392,7 @@ def render_analysis(analysis: Analysis, *, scene: SceneLike = "default", layout:
         tiles=[_tile_record(t, result.motion) for t in result.tiles],
         motion=result.motion,
     )
-    return Summary(analysis=analysis, png=result.png, sidecar=sidecar)
+    return Summary(analysis=analysis, png=result.png, sidecar=sidecar, rgb=result.rgb)
 
 
 def _tile_record(tile, motion: dict) -> dict:

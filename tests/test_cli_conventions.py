@@ -62,8 +62,8 @@ def test_archive_takes_out_as_o_or_second_argument():
 
 
 @pytest.mark.parametrize("args, fragments", [
-    (["archive", "src"], ["OUT (or -o OUT)", "(see kaihara-kf archive --help)"]),
-    (["archive", "src", "a", "-o", "b"], ["OUT given twice", "(see kaihara-kf archive --help)"]),
+    (["archive", "src"], ["give OUT once", "-o OUT", "(see kaihara-kf archive --help)"]),
+    (["archive", "src", "a", "-o", "b"], ["give OUT once", "(see kaihara-kf archive --help)"]),
     (["archive", "src", "out", "--workers", "0"], ["--workers: must be at least 1", "(see kaihara-kf archive --help)"]),
     (["select", "x.amc", "--count", "0"], ["--count: must be from 1", "(see kaihara-kf select --help)"]),
     (["render", "x.amc", "-o", "x.png", "--layout", "mosaic"], ["--layout", "(see kaihara-kf render --help)"]),

@@ -17,7 +17,8 @@ from pathlib import Path
 from ..errors import OutputError
 from ..io.fsutil import atomic_write_text
 
-__all__ = ["MANIFEST", "JOURNAL", "ManifestRecord", "read_records", "previous_records", "write_manifest",
+__all__ = ["MANIFEST", "JOURNAL", "ManifestRecord", "read_records", "read_records_text", "previous_records",
+           "write_manifest",
            "Journal", "STATUSES"]
 
 MANIFEST = "manifest.jsonl"
@@ -46,6 +47,8 @@ class ManifestRecord:
     options : the reader/selection options that applied (command line and kaihara.toml).
     settings : the kaihara.toml files that applied, relative to SRC, farthest first.
     timeout_s : the per-clip time limit the clip ran under.
+    content : the clip's tags, measures and descriptor (:func:`kaihara_kf.content.content_report`),
+        as in its sidecar; empty for a failed clip and in manifests written before tags existed.
     """
 
     source: str
@@ -69,6 +72,8 @@ class ManifestRecord:
     options: dict = field(default_factory=dict)
     settings: tuple[str, ...] = ()
     timeout_s: float | None = None
+    # added with content tags and search
+    content: dict = field(default_factory=dict)
 
     __hash__ = None  # type: ignore[assignment]  # holds dicts: unhashable, as a dataclass with eq is
 
@@ -92,7 +97,7 @@ class ManifestRecord:
                 kw[k] = tuple(kw[k])
             elif k in kw:
                 kw[k] = ()
-        for k in ("outputs", "options"):
+        for k in ("outputs", "options", "content"):
             if not isinstance(kw.get(k, {}), dict):
                 kw[k] = {}
         if kw.get("status") not in STATUSES:
@@ -117,6 +122,11 @@ def read_records(path: Path) -> list[ManifestRecord]:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):
         return []
+    return read_records_text(text)
+
+
+def read_records_text(text: str) -> list[ManifestRecord]:
+    """:func:`read_records` of JSONL text already read (OUT in object storage)."""
     out = []
     for line in text.splitlines():
         try:
