@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, fields
 
 from .errors import UsageError
@@ -194,13 +195,13 @@ class Option:
     group: str
     help: str
     metavar: str | None = None
-    choices: object = None
+    choices: tuple[str, ...] | Callable[[], Iterable[str]] | None = None  # a callable: looked up when asked
     minimum: float | None = None
     maximum: float | None = None
     default: object = None
     shells: tuple[str, ...] = SHELLS
 
-    def allowed(self) -> tuple | None:
+    def allowed(self) -> tuple[str, ...] | None:
         c = self.choices
         return tuple(c() if callable(c) else c) if c is not None else None
 
@@ -230,14 +231,17 @@ OPTIONS: tuple[Option, ...] = (
     Option("fps", "float", "read", "frame rate (AMC default 120)", "HZ", minimum=FPS_RANGE[0], maximum=FPS_RANGE[1]),
     Option("unit", "unit", "read", f"length unit: {_UNIT_HELP} (default: guessed)", "UNIT"),
     Option("up", "choice", "read", "up axis (default: detected)", choices=UP_AXES),
-    Option("mapping", "path", "read", "TOML landmark mapping file for joint names it cannot resolve", "TOML",
+    Option("mapping", "path", "read", "TOML landmark mapping file for joint names it cannot resolve "
+           "(default: none, the landmarks found from names and shape)", "TOML",
            shells=_CLI_ONLY),
-    Option("method", "choice", "select", "keyframe selection method", choices=_methods),
+    Option("method", "choice", "select", "keyframe selection method (default logical)", choices=_methods),
     Option("count", "int", "select", "number of keyframes (default: adaptive)", "N",
            minimum=COUNT_RANGE[0], maximum=COUNT_RANGE[1]),
-    Option("delta", "float", "select", "smoothing width δ in frames", "F",
+    Option("delta", "float", "select", "smoothing width δ in frames, for the kaihara method "
+           "(default: 0.15 s of frames)", "F",
            minimum=WIDTH_RANGE[0], maximum=WIDTH_RANGE[1]),
-    Option("gamma", "float", "select", "pull-back width γ in frames", "F",
+    Option("gamma", "float", "select", "pull-back width γ in frames, for the kaihara method "
+           "(default: 0.1 s of frames)", "F",
            minimum=WIDTH_RANGE[0], maximum=WIDTH_RANGE[1]),
     Option("scene", "str", "render", "render preset: a name in scenes/ (default, thumbnail, card, ...) "
            "or a .toml file", "NAME|PATH", default="default"),
@@ -245,13 +249,14 @@ OPTIONS: tuple[Option, ...] = (
            "overlay: one image along the path of travel; card: the 6 most important poses "
            "(default: the scene's)", choices=LAYOUTS, shells=("cli", "service")),
     Option("view", "str", "render", "camera: auto (chosen from the motion), front, side, top or "
-           "azimuth,elevation in degrees", "auto|front|side|top|AZ,EL", default="auto", shells=("cli", "service")),
+           "azimuth,elevation in degrees (default auto)", "auto|front|side|top|AZ,EL", default="auto", shells=("cli", "service")),
     Option("backend", "choice", "render", f"offscreen OpenGL (default {DEFAULT_BACKEND})", choices=OFFERED_BACKENDS,
            shells=_CLI_ONLY),
     # How an archive run goes (flags of `archive`, not kaihara.toml keys).
     Option("workers", "int", "run", "local worker processes (default: one per core)", "N", minimum=1,
            shells=_CLI_ONLY),
-    Option("scheduler", "str", "run", "existing Dask scheduler, e.g. tcp://127.0.0.1:8786", "ADDRESS",
+    Option("scheduler", "str", "run", "existing Dask scheduler, e.g. tcp://127.0.0.1:8786 "
+           "(default: a cluster of local worker processes)", "ADDRESS",
            shells=_CLI_ONLY),
     Option("timeout", "float", "run", "per-clip time limit in seconds; past it the clip fails alone "
            "(default {default:g})", "S", minimum=1e-3, default=ARCHIVE_TIMEOUT_S, shells=_CLI_ONLY),
@@ -269,16 +274,18 @@ OPTIONS: tuple[Option, ...] = (
     Option("tolerance", "float", "diff", "largest joint deviation, in metres, that is still the same motion "
            "(default {default:g})", "M", minimum=1e-6, maximum=100.0, default=DIFF_TOLERANCE_M, shells=("cli",)),
     Option("base", "str", "diff", "compare each clip with its version in this folder or git revision "
-           "(git cat-file: no network)", "DIR|REV", shells=("cli",)),
+           "(git cat-file: no network; default: none, the two files given)", "DIR|REV", shells=("cli",)),
     # Searching an archive's output (`search`).
     Option("like", "str", "search", "a clip of the archive: its path under the archived folder "
-           "(e.g. subjects/02/02_01.amc) or its name when only one clip has it", "CLIP", shells=("cli",)),
-    Option("tag", "choice", "search", "keep clips that have this tag (repeat for several: all must hold)",
+           "(e.g. subjects/02/02_01.amc) or its name when only one clip has it (default: none, list by tags)",
+           "CLIP", shells=("cli",)),
+    Option("tag", "choice", "search", "keep clips that have this tag (repeat for several: all must hold; "
+           "default: any)",
            choices=_tags, shells=("cli",)),
     # SRC and OUT as URLs of object storage (s3://...): fsspec's options, repeatable, never shown.
     Option("storage_option", "str", "run", "an fsspec storage option for SRC and OUT URLs, e.g. "
            "endpoint_url=http://127.0.0.1:9000 or client_kwargs.region_name=eu-west-1 (repeatable; "
-           "credentials are better left to the environment or the store's config files)", "KEY=VALUE",
+           "credentials are better left to the environment or the store's config files; default: none)", "KEY=VALUE",
            shells=_CLI_ONLY),
 )
 
@@ -308,6 +315,7 @@ def check_option(name: str, value, *, label: str | None = None):
     opt = _BY_NAME[name]
     err = _Raiser(label or name, None if label else name)
     text = value if isinstance(value, str) else None
+    v: int | float | str | None
     if opt.kind == "int":
         try:
             if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
@@ -327,7 +335,7 @@ def check_option(name: str, value, *, label: str | None = None):
             raise err(f"must be a finite number, got '{str(value)[:40]}'")
         return _in_range(opt, err, v)
     if opt.kind == "choice":
-        allowed = opt.allowed()
+        allowed = opt.allowed() or ()
         v = str(value).strip().lower()
         if v not in allowed:
             raise err(f"'{str(value)[:40]}' is not one of {', '.join(allowed)}")
@@ -455,7 +463,7 @@ def describe(exc: BaseException, shell: str) -> str:
     text = str(exc)
     name = getattr(exc, "option", None)
     how = spelling(name, shell) if name else None
-    if how is None:
+    if how is None or name is None:
         return text
     if isinstance(exc, UsageError) and text.startswith(name) and text[len(name):len(name) + 1] in (":", " "):
         label = name if shell == "service" else _BY_NAME[name].flag

@@ -156,12 +156,15 @@ def test_no_command_line_flag_in_a_library_message():
     ours = _our_flags()
     assert {"--fps", "--mapping", "--timeout", "--max-mb", "--port"} <= ours
     flag = re.compile(r"--[a-z][a-z-]+")
-    # The modules that build the command line itself: cli.py, and the serve command's
-    # access/TLS flags kept beside the service settings they fill.
-    command_line = {PACKAGE / "cli.py", PACKAGE / "service" / "flags.py"}
+    # The modules that build the command line itself: cli.py, the serve command's
+    # access/TLS flags kept beside the service settings they fill, and the diff and search
+    # commands' arguments beside their shells.
+    command_line = {PACKAGE / "cli.py", PACKAGE / "service" / "flags.py", PACKAGE / "diff" / "command.py",
+                    PACKAGE / "content" / "command.py"}
     found = [f"{p.relative_to(PACKAGE.parent)}:{line}: {text.strip()[:80]}"
              for p in sorted(PACKAGE.rglob("*.py")) if p not in command_line
-             for line, text in _message_strings(p) if set(flag.findall(text)) & ours]
+             for line, text in _message_strings(p) if set(flag.findall(text)) & ours
+             and not re.fullmatch(r"""(['"])--[a-z-]+\1""", text)]  # a lone flag: another program's argv (git)
     assert found == []
 
 

@@ -306,6 +306,7 @@ def discover_objects(src, listing: dict[str, dict], *, exclude: str | None = Non
         here = settings_of(folder)
         stem_name = os.path.splitext(name)[0]
         base_name = name if stems[(folder, stem_name.lower())] > 1 else stem_name
+        skeleton: Path | str | None
         skeleton, why, skeleton_id = None, None, None
         if format_for(name).needs_skeleton:
             if here.skeleton is not None:

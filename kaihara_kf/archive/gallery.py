@@ -146,7 +146,7 @@ def index_entries(records: Iterable[dict], sizes: dict | None = None) -> list[di
             entry.update(_content_entry(content))
         if ok:
             img = outputs.get("card") or outputs.get("thumb") or outputs["sheet"]
-            entry.update(p=_href(clip_page_path(rec)), i=_href(img), sh=_href(outputs["sheet"]),
+            entry.update(p=_href(clip_page_path(rec) or ""), i=_href(img), sh=_href(outputs["sheet"]),
                          j=_href(outputs["json"]) if outputs.get("json") else None,
                          v=_href(outputs["preview"]) if outputs.get("preview") else None)
             if img in sizes:
@@ -214,7 +214,8 @@ def _clip_meta(side: dict, frames, fps, dur, n_keys: int) -> list[str]:
     if dur is not None:
         meta.append(f"{dur:.2f} s")
     meta.append(f"{n_keys} keyframes")
-    params = side.get("params") if isinstance(side.get("params"), dict) else {}
+    given = side.get("params")
+    params = given if isinstance(given, dict) else {}
     if params.get("method"):
         meta.append(f"method {params['method']}")
     if isinstance(side.get("camera"), dict) and side["camera"].get("mode"):
@@ -268,7 +269,7 @@ def _similar_view(similar, here: str) -> list[dict]:
         img = outputs.get("card") or outputs.get("thumb") or outputs["sheet"]
         tags = (other.get("content") or {}).get("tags") or []
         out.append({"name": _name(other), "source": str(other.get("source", "")),
-                    "href": _href(clip_page_path(other), here), "img": _href(img, here),
+                    "href": _href(clip_page_path(other) or "", here), "img": _href(img, here),
                     "distance": f"{distance:.3f}", "tags": " · ".join(labels.get(t, t) for t in tags)})
     return out
 
@@ -353,7 +354,7 @@ class LocalFolder:
         self.out = out
 
     def heads(self, rels, n: int) -> dict:
-        got = {}
+        got: dict[str, bytes | None] = {}
         for rel in rels:
             try:
                 with open(self.out / rel, "rb") as fh:
@@ -400,7 +401,8 @@ def _page_key(rec: dict, prev: dict | None, next: dict | None, title: str, simil
              for r, d in similar]
     # The content as the page shows it: its descriptor changes only with its format (the neighbours
     # it finds are in ``shown``); it also changes the sidecar text shown, which the hash does not cover.
-    content = rec.get("content") if isinstance(rec.get("content"), dict) else {}
+    given = rec.get("content")
+    content = given if isinstance(given, dict) else {}
     shows = {k: v for k, v in content.items() if k != "descriptor"}
     parts = [GALLERY_FORMAT, templates.fingerprint(), {k: rec.get(k) for k in _PAGE_FIELDS}, near(prev),
              near(next), title, shown, shows]
@@ -448,7 +450,10 @@ def write_gallery(out_dir: str | PathLike | None, records: Iterable[dict], *, ti
     bytes, then the sidecars and PNG headers of what is rebuilt), so a store is asked
     a few times, not once per file.
     """
-    folder = folder or LocalFolder(Path(out_dir))
+    if folder is None:
+        if out_dir is None:
+            raise TypeError("write_gallery: give out_dir or folder")
+        folder = LocalFolder(Path(out_dir))
     records = [r for r in records if isinstance(r, dict) and isinstance(r.get("source"), str)]
     title = title or folder.name or "archive"
     ok = [r for r in gallery_order(records) if _is_ok(r)]
@@ -459,7 +464,9 @@ def write_gallery(out_dir: str | PathLike | None, records: Iterable[dict], *, ti
     for i, rec in enumerate(ok):
         prev, nxt = (ok[i - 1] if i else None), (ok[i + 1] if i + 1 < len(ok) else None)
         near = similar.get(rec["source"], [])
-        pages.append((rec, clip_page_path(rec), prev, nxt, _page_key(rec, prev, nxt, title, near), near))
+        page = clip_page_path(rec)
+        assert page is not None  # every record here is ok, and an ok record has a page
+        pages.append((rec, page, prev, nxt, _page_key(rec, prev, nxt, title, near), near))
     heads = folder.heads([page for _, page, *_ in pages], 200)
     # A page made from the same record, neighbours, similar clips and title: nothing to rewrite.
     stale = [p for p in pages if f"<!-- {_KEY_TAG}{p[4]} -->".encode() not in (heads.get(p[1]) or b"")]

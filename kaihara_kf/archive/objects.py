@@ -139,8 +139,8 @@ class LeaseLock:
     def _ended(self, holder: dict) -> bool:
         """Whether the holder's lease is over: past its end, or a dead process of this host."""
         try:
-            expires = float(holder.get("expires"))
-        except (TypeError, ValueError):
+            expires = float(holder["expires"])
+        except (KeyError, TypeError, ValueError):
             return False
         if time.time() > expires + CLOCK_SKEW_S:
             return True

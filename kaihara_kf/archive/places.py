@@ -30,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING, TextIO
 
 from ..content.search import INDEX_FILE, build_index, manifest_stamp, save_index
 from ..errors import OutputError, UsageError
@@ -38,6 +39,9 @@ from .manifest import JOURNAL, MANIFEST, Journal, previous_records, write_manife
 from .gallery import SIMILAR_CACHE
 from .outputs import add_to_sidecar, sweep_parts, write_clip_files
 from .storage import Location, StorageUnreadable, parse_location
+
+if TYPE_CHECKING:
+    from .objects import LeaseLock, PartJournal
 
 __all__ = ["LocalSrc", "ObjectSrc", "LocalOut", "ObjectOut", "source_place", "output_place", "LOCK",
            "OUTPUT_SUFFIXES"]
@@ -92,10 +96,10 @@ class LocalSrc:
         return self.load(clip, limit)
 
     def load(self, clip: ClipSource, limit: int) -> tuple[bytes, bytes | None]:
-        motion = read_bounded(clip.motion, limit, clip.source)
+        motion = read_bounded(Path(clip.motion), limit, clip.source)  # on disk: real paths
         skeleton = None
         if clip.skeleton is not None:
-            skeleton = read_bounded(clip.skeleton, limit, self.rel(clip.skeleton))
+            skeleton = read_bounded(Path(clip.skeleton), limit, self.rel(clip.skeleton))
         return motion, skeleton
 
     def job_fields(self, clip: ClipSource) -> dict:
@@ -135,7 +139,7 @@ class ObjectSrc:
         """ETag and size from the listing (an object the store gives no tag for is read and hashed)."""
         if clip.motion_size is not None and clip.motion_size > limit:
             raise Unreadable(too_big_message(clip.source, clip.motion_size, limit))
-        motion = clip.motion_id.encode() if clip.motion_id else self._digest(clip.motion, limit, clip.source)
+        motion = clip.motion_id.encode() if clip.motion_id else self._digest(str(clip.motion), limit, clip.source)
         skeleton = None
         if isinstance(clip.skeleton, str):
             skeleton = clip.skeleton_id.encode() if clip.skeleton_id else self._digest(clip.skeleton, limit,
@@ -174,7 +178,7 @@ class _Flock:
 
     def __init__(self, path: Path):
         self.path = path
-        self.fh = None
+        self.fh: TextIO | None = None
 
     def __enter__(self):
         try:
@@ -224,7 +228,7 @@ class LocalOut:
 
     def __init__(self, path: Path):
         self.path = path
-        self.lock_guard = None
+        self.lock_guard: _Flock | None = None
 
     def __str__(self) -> str:
         return str(self.path)
@@ -283,8 +287,8 @@ class ObjectOut:
         self.worker_out = loc
         self.listing: set[str] = set()
         self.parts: list[str] = []
-        self.lock_guard = None
-        self._journal = None
+        self.lock_guard: LeaseLock | None = None
+        self._journal: PartJournal | None = None
 
     def __str__(self) -> str:
         return self.loc.url()

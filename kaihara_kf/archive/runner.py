@@ -22,8 +22,8 @@ from .discover import MAX_FILE_BYTES, ClipSource, Unreadable
 from .engine import DEFAULT_TIMEOUT_S, EngineInfo, run_jobs
 from .manifest import ManifestRecord
 from .outputs import clip_outputs
-from .places import LOCK, LocalSrc, output_place, source_place
-from .progress import Progress
+from .places import LOCK, LocalOut, LocalSrc, ObjectOut, ObjectSrc, output_place, source_place
+from .progress import Progress, plural
 from .settings import hashed_options, root_settings, shown_options
 from .task import THUMB_WIDTH, ClipJob, ClipResult
 
@@ -61,6 +61,10 @@ class ArchiveResult:
     engine: EngineInfo | None = None
     notes: tuple = ()
     tagged: int = 0
+
+    def __repr__(self) -> str:
+        return (f"ArchiveResult({str(self.out)!r}, {plural(len(self.records), 'clip')}: {self.count('ok')} rendered, "
+                f"{self.count('skipped')} up to date, {self.count('failed')} failed, {self.seconds:.1f} s)")
 
     def count(self, status: str) -> int:
         return sum(1 for r in self.records if r.status == status)
@@ -147,12 +151,12 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
         to_tag = sum(1 for t in todo if t[3])
         engine = None
         try:  # from the line that says what is to do, a stop says how far the run got
-            say(f"{len(clips)} clips under {run.src}, {len(todo) - to_tag} to render"
+            say(f"{plural(len(clips), 'clip')} under {run.src}, {len(todo) - to_tag} to render"
                 + (f", {to_tag} up to date but for their content tags (analysed, not rendered)" if to_tag else ""))
             if todo:
                 engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips), lock=lock)
         except KeyboardInterrupt:
-            raise ArchiveInterrupted(f"after {len(records)} of {len(clips)} clips; "
+            raise ArchiveInterrupted(f"after {len(records)} of {plural(len(clips), 'clip')}; "
                                      f"run the same command again to finish the rest") from None
         ordered = [records[c.source] for c in clips if c.source in records]
         lock.check()
@@ -161,7 +165,7 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
     result = ArchiveResult(out=run.out.path if hasattr(run.out, "path") else str(run.out), index=index,
                            manifest=manifest, records=ordered, rendered=len(todo) - to_tag,
                            seconds=time.perf_counter() - t_start, engine=engine, notes=found.notes, tagged=to_tag)
-    say(f"{len(ordered)} clips: {result.count('ok')} rendered, {result.count('skipped')} up to date, "
+    say(f"{plural(len(ordered), 'clip')}: {result.count('ok')} rendered, {result.count('skipped')} up to date, "
         f"{result.count('failed')} failed in {result.seconds:.1f} s")
     return result
 
@@ -170,8 +174,8 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
 class _Run:
     """What one run was asked, checked: where SRC and OUT are, the cluster, the limits."""
 
-    src: object  # places.LocalSrc | places.ObjectSrc
-    out: object  # places.LocalOut | places.ObjectOut
+    src: LocalSrc | ObjectSrc
+    out: LocalOut | ObjectOut
     workers: int | None
     scheduler: str | None
     backend: str | None
@@ -209,7 +213,8 @@ class _Say:
     """The run's lines on stderr (``archive: ...``), each said once; silent without progress."""
 
     def __init__(self, stream: TextIO, on: bool):
-        self.stream, self.on, self.said = stream, on, set()
+        self.stream, self.on = stream, on
+        self.said: set[str] = set()
 
     def __call__(self, line: str, *, once: bool = False) -> None:
         if not self.on or (once and line in self.said):
@@ -241,7 +246,7 @@ def _plan(run: _Run, clips, prev: dict, base_key: dict):
         digest = clip_hash(motion, skeleton, _clip_options_key(clip, base_key))
         size = clip.motion_size if clip.motion_size is not None else len(motion)
         old = prev.get(clip.source)
-        if _reusable(old, digest, run.out, run.timeout_s):
+        if old is not None and _reusable(old, digest, run.out, run.timeout_s):
             records[clip.source] = old.carried()
             if old.status in ("ok", "skipped") and not is_current(old.content):
                 todo.append((clip, digest, size, True))
@@ -329,6 +334,7 @@ def _store(clip: ClipSource, result: ClipResult, run: _Run) -> ManifestRecord:
     outputs = dict(result.outputs)
     if not outputs:  # the worker sent the files: write them here
         outputs = clip_outputs(clip.stem, result.thumb is not None)
+        assert result.png is not None and result.sidecar is not None  # an ok result carries both
         files = {outputs["sheet"]: result.png, outputs["json"]: result.sidecar.encode("utf-8")}
         if result.thumb is not None:
             files[outputs["thumb"]] = result.thumb

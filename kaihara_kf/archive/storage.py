@@ -60,6 +60,7 @@ def parse_location(text, storage_options: dict | None = None) -> Path | "Locatio
     if isinstance(text, os.PathLike) or not is_url(text):
         return Path(text)
     m = _URL.match(text)
+    assert m is not None  # is_url matched the same pattern
     protocol, rest = m.group("protocol").lower(), m.group("rest")
     if protocol == "file":
         from urllib.parse import unquote, urlsplit

@@ -22,6 +22,7 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 from .. import __version__
 from ..errors import KaiharaError
@@ -30,6 +31,9 @@ from ..content import content_report
 from ..pipeline import analyze_bytes, jsonable, sidecar_json, summarize_bytes
 from .settings import shown_options
 from ..render.backend import get_renderer
+
+if TYPE_CHECKING:
+    from .storage import Location
 
 __all__ = ["ClipJob", "ClipResult", "render_task", "summarise_bytes", "thumbnail", "THUMB_WIDTH"]
 
@@ -68,10 +72,10 @@ class ClipJob:
     max_bytes: int | None = None
     max_frames: int | None = None
     content_only: bool = False
-    source_store: object = None  # storage.Location (its repr is the URL only: no credentials)
+    source_store: Location | None = None  # storage.Location (its repr is the URL only: no credentials)
     motion_key: str | None = None
     skeleton_key: str | None = None
-    out_store: object = None
+    out_store: Location | None = None
     stem: str | None = None
 
 
@@ -215,9 +219,11 @@ class _Failed(Exception):
 def _inputs(job: ClipJob, motion: bytes | None, skeleton: bytes | None) -> tuple[bytes, bytes | None]:
     """The clip's bytes: sent with the job, or read here from SRC in object storage."""
     if job.source_store is None or motion is not None:
+        assert motion is not None  # without a store the job carries the bytes
         return motion, skeleton
     from .storage import StorageUnreadable
 
+    assert job.motion_key is not None  # set with source_store
     try:
         motion = job.source_store.read(job.motion_key, job.max_bytes, job.source)
         if skeleton is None and job.skeleton_key:
@@ -236,6 +242,8 @@ def _write_to_store(job: ClipJob, result: ClipResult) -> ClipResult:
     from .objects import put_clip_files
     from .outputs import clip_outputs
 
+    assert job.out_store is not None and job.stem is not None  # a job for OUT in a store carries both
+    assert result.png is not None and result.sidecar is not None  # an ok result carries both
     outputs = clip_outputs(job.stem, result.thumb is not None)
     files = {outputs["sheet"]: result.png}
     if result.thumb is not None:

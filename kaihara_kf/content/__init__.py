@@ -25,6 +25,7 @@ This package imports numpy only.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeGuard
 
 import numpy as np
 
@@ -75,7 +76,7 @@ def describe(analysis) -> ClipContent:
     return ClipContent(tags=tags, descriptor=vector)
 
 
-def is_current(content) -> bool:
+def is_current(content) -> TypeGuard[dict]:
     """Whether a ``content`` entry (of a sidecar or manifest record) was made by this version's rules."""
     return (isinstance(content, dict) and content.get("format") == CONTENT_FORMAT
             and isinstance(content.get("descriptor"), list) and len(content["descriptor"]) == DIMENSIONS

@@ -107,7 +107,7 @@ class Support:
     @property
     def touching(self) -> np.ndarray:
         """(F,) bool: something touches the floor."""
-        return self.contact.any(axis=1)
+        return np.any(self.contact, axis=1)
 
 
 # --- states (vectorised; shared with kaihara_kf.events) ----------------------------
@@ -286,4 +286,4 @@ def detect_support(poses: Poses, rule: ContactRule = CONTACT_RULE) -> Support:
     contact = limb_contacts(poses, floor, rule)
     root_y = poses.point("root")[:, 1]
     return Support(fps=fps, floor=floor, contact=contact,
-                   flights=flight_phases(contact.any(axis=1), root_y, fps, rule))
+                   flights=flight_phases(np.any(contact, axis=1), root_y, fps, rule))

@@ -214,9 +214,9 @@ def compute_tags(poses: Poses, *, start: int = 0, signals: BodySignals | None = 
         "turn_deg": round(float(np.degrees(heading_step.sum())), 1),
         "flight_s": round(float((flights[:, 1] - flights[:, 0]).sum() / fps), 3),
         "crouch_s": round(_seconds(crouching, fps, t["crouch_min_s"]), 3),
-        "hand_floor_s": round(_seconds(sig.contact[:, list(_HANDS)].any(axis=1), fps, t["hand_floor_min_s"]), 3),
+        "hand_floor_s": round(_seconds(np.any(sig.contact[:, list(_HANDS)], axis=1), fps, t["hand_floor_min_s"]), 3),
         "floor_s": round(_seconds(on_floor, fps, t["floor_min_s"]), 3),
-        "hands_up_s": round(_seconds(sig.hand_over_head.any(axis=1), fps, t["hands_up_min_s"]), 3),
+        "hands_up_s": round(_seconds(np.any(sig.hand_over_head, axis=1), fps, t["hands_up_min_s"]), 3),
         "still_s": round(float(np.count_nonzero(sig.activity < t["still_speed_m_s"]) / fps), 3),
     }
     sweep = np.degrees(_max_sweep(sig.heading, max(1, int(round(t["turn_within_s"] * fps)))))

@@ -1,4 +1,4 @@
-"""``kaihara-kf diff``: the command-line shell over :mod:`kaihara_kf.diff` (``cli.py`` parses its flags).
+"""``kaihara-kf diff``: the command-line shell over :mod:`kaihara_kf.diff` (its arguments and its run).
 
 ::
 
@@ -25,9 +25,26 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["run_diff"]
+__all__ = ["add_diff_arguments", "run_diff"]
 
 PROG = "kaihara-kf"
+
+
+def add_diff_arguments(p, add_options) -> None:
+    """The command's arguments on parser ``p``; ``add_options``: the CLI's builder of table options."""
+    p.add_argument("paths", nargs="*", metavar="OLD NEW | PATHS",
+                   help="two motion files; with --base: clips, folders or - (paths on standard input), "
+                        "default every changed clip")
+    add_options(p, ("diff",))
+    p.add_argument("-o", "--output", metavar="DIR", help="write the picture and the JSON report here "
+                                                         "(default: none written)")
+    p.add_argument("--markdown", metavar="FILE", help="write the Markdown for a pull-request comment "
+                                                      "(default: none)")
+    p.add_argument("--image-url", metavar="BASE", help="in the Markdown, link pictures as BASE/<path>.png "
+                                                       "(default: relative to FILE)")
+    p.add_argument("--json", action="store_true", help="the report as one JSON object on stdout")
+    add_options(p, ("read",), exclude=("skeleton",))
+    add_options(p, names=("view", "backend"))
 
 
 def _settings(args):

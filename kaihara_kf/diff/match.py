@@ -163,15 +163,14 @@ def _by_structure(old: Version, new: Version, old_body: np.ndarray, pairs: dict)
     for i, p in enumerate(new.poses.parents):
         n_children.setdefault(int(p), []).append(i)
     taken = set(pairs.values())
-    for a in np.flatnonzero(old_body):  # parents before children
-        a = int(a)
+    for a in map(int, np.flatnonzero(old_body)):  # parents before children
         pa = int(old.poses.parents[a])
         if a in pairs or pa not in pairs:
             continue
         free = [b for b in n_children.get(pairs[pa], []) if b not in taken]
         if not free:
             continue
-        size = [max(np.linalg.norm(o_off[a]), np.linalg.norm(n_off[b]), 1e-3) for b in free]
+        size = [max(float(np.linalg.norm(o_off[a])), float(np.linalg.norm(n_off[b])), 1e-3) for b in free]
         score = [np.linalg.norm(o_off[a] - n_off[b]) / s for b, s in zip(free, size)]
         k = int(np.argmin(score))
         if score[k] < 0.5:

@@ -125,7 +125,7 @@ def _draw(cam: Camera, figures, figure_tile, T: int, shape, scene: Scene, render
     for p in range(passes):  # usually one
         first, last = p * cols * per_pass, min(T, (p + 1) * cols * per_pass)
         if T == 1:
-            figs, pcam = tuple(figures), cam
+            figs, pcam = list(figures), cam
         else:
             figs = []
             for fig, t in zip(figures, np.asarray(figure_tile).tolist()):  # per tile: one translation

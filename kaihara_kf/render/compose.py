@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from .atlas import RenderedTiles
     from .plan import TilePlan
     from .scenes import Scene
+    from .strokes import Strokes
 
 __all__ = ["ComposedTiles", "Underlay", "compose_tiles", "filled"]
 
@@ -82,7 +83,7 @@ class Underlay:
 
     ghosts: np.ndarray | None = None
     ghost_alpha: float = 1.0
-    strokes: object = None
+    strokes: Strokes | None = None
 
 
 def _touched_by(under: Underlay, touched: np.ndarray) -> np.ndarray:
@@ -123,7 +124,7 @@ def compose_tiles(plan: TilePlan, rendered: RenderedTiles, scene: Scene, *,
     # Figure boxes of all tiles at once from the atlas grid.
     R, C = Ha // h, Wa // w
     solid = (alpha > 0).reshape(R, h, C, w)
-    rows_any = solid.any(axis=3).transpose(0, 2, 1).reshape(R * C, h)
+    rows_any = np.any(solid, axis=3).transpose(0, 2, 1).reshape(R * C, h)
     cols_any = solid.any(axis=1).reshape(R * C, w)
     boxes = []
     for ox, oy in rendered.origins.tolist():  # per tile

@@ -128,6 +128,10 @@ class SheetInput:
     body: np.ndarray | None = None
     pick_order: np.ndarray | None = None
 
+    def __repr__(self) -> str:
+        return (f"SheetInput({self.name!r}, positions {self.positions.shape}, {self.keyframes.shape[0]} keyframes, "
+                f"{self.fps:g} fps)")
+
     @property
     def n_frames(self) -> int:
         return int(self.positions.shape[0])
@@ -168,6 +172,10 @@ class SheetResult:
     spans: tuple = ()
     motion: dict = field(default_factory=dict)
     rgb: np.ndarray | None = field(default=None, repr=False)
+
+    def __repr__(self) -> str:
+        width, height = self.size
+        return f"SheetResult({self.layout}, {width}x{height} PNG of {len(self.png) / 1024:.0f} KiB, {len(self.tiles)} tiles)"
 
 
 def render_sheet(inp: SheetInput, scene: Scene, *, layout: str | None = None, view="auto",

@@ -181,6 +181,7 @@ def _path_layers(plan: TilePlan, cues: SheetCues, rendered: RenderedTiles, width
     clip's path once per tile.
     """
     cam, path = plan.camera, cues.root_path
+    assert path is not None  # called only for a sheet with a root path
     kind = "overlay" if plan.layout == "overlay" else "tiles"
     t0 = int(path.tiles[0])
     here = cam.targets[t0][None]
