@@ -1,16 +1,31 @@
 # One command each: `make demo` (set up + summarise the built-in sample),
 # `make test` (set up + run the tests). `make bench` prints the benchmark tables.
-.PHONY: setup demo test wheel-check bench
+.PHONY: setup demo test test-slow test-all wheel-check bench
+# Tests run on both cores (pytest-xdist); tests sharing a module's server, cluster or
+# rendered archive stay on one worker (tests/_parallel.py). TEST_WORKERS=0: one process.
+TEST_WORKERS ?= 2
+PYTEST = .venv/bin/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
+
 setup:
 	@tools/setup.sh
 
 demo: setup
 	.venv/bin/kaihara-kf demo -o demo-out
 
+# Every test except the long soak/property runs marked `slow`.
 test: setup
-	.venv/bin/python -m pytest -q
+	$(PYTEST) -m "not slow"
 
-# The sdist -> wheel -> fresh venv outside the checkout -> commands + tests (CI runs it).
+# Only the `slow` ones.
+test-slow: setup
+	$(PYTEST) -m slow
+
+# Everything, slow included, in one run (what CI runs).
+test-all: setup
+	$(PYTEST)
+
+# The sdist -> wheel -> fresh venv outside the checkout -> the commands, then the tests
+# marked `wheel` (commands, package data, import, API) against the installed package (CI runs it).
 wheel-check: setup
 	tools/check_wheel.sh
 

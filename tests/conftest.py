@@ -23,6 +23,15 @@ walk_upload    {"motion"|"skeleton": (name, bytes)}        walk_path + its .asf
 jump_path      Path of the jump's .amc                     CMU 13_39 or sample_02
 ============== =========================================== =======================
 
+Markers and parallel runs
+-------------------------
+``slow`` (long soak and property runs: ``make test`` leaves them out, ``make test-all`` and
+CI run them once) and ``wheel`` (what the wheel changes: the commands, the package data,
+the import and API; ``make wheel-check`` runs only these against the installed wheel).
+Under pytest-xdist, tests sharing a module- or class-scoped fixture run on one worker and
+the longest units start first (:mod:`_parallel`); the README's "Tests" section says how
+to keep new tests fast and safe to run in parallel.
+
 Helpers (import them: ``from conftest import run_cli``)
 -------------------------------------------------------
 ``run_cli(*args, ...)`` runs ``python -m kaihara_kf ARGS`` in a subprocess with
@@ -40,6 +49,8 @@ from pathlib import Path
 import pytest
 from hypothesis import settings as _hypothesis_settings
 
+import _parallel
+
 # Every property test is derandomised: CI runs the same examples each time, so a
 # failure is a bug to find, not a flake (a test's own @settings adds to this).
 _hypothesis_settings.register_profile("kaihara", derandomize=True, database=None)
@@ -52,6 +63,28 @@ CMU = SHARED / "data" / "cmu"
 CMU_BVH = SHARED / "data" / "cmu-bvh"
 REFERENCE = SHARED / "reference"
 PY = sys.executable
+
+
+# --- collection: groups and order for parallel runs (see _parallel) ------------------
+
+
+def pytest_collection_modifyitems(config, items):
+    _parallel.group_by_shared_fixtures(items)
+    if _parallel.on_worker(config):
+        cache = getattr(config, "cache", None)
+        _parallel.order_longest_first(items, cache.get(_parallel.DURATIONS_KEY, {}) if cache else None)
+
+
+def pytest_runtest_logreport(report):
+    if not os.environ.get("PYTEST_XDIST_WORKER"):  # the controller (or a plain run) sees every report
+        _REPORTS.append(report)
+
+
+def pytest_sessionfinish(session):
+    _parallel.record_durations(getattr(session.config, "cache", None), _REPORTS)
+
+
+_REPORTS: list = []
 
 
 # --- subprocess helpers -----------------------------------------------------------

@@ -54,6 +54,7 @@ def _mutated_amc(src, dst, frame: int, bone: str, index: int, value: str):
 # --- results ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_select_json_on_every_clip(cmu_dir):
     for amc in sorted(cmu_dir.glob("*.amc")):
         proc = run_cli("select", amc, "--json")

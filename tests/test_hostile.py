@@ -33,6 +33,7 @@ _SETTINGS = dict(derandomize=True, database=None, deadline=None, print_blob=True
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 
+@pytest.mark.slow
 @settings(max_examples=400, **_SETTINGS)
 @given(src=st.sampled_from(SOURCES), kind=st.sampled_from(H.IN_PROCESS), seed=st.integers(0, 2**32 - 1))
 def test_mutated_file_in_process_is_clean(src, kind, seed):
@@ -40,6 +41,7 @@ def test_mutated_file_in_process_is_clean(src, kind, seed):
     assert why is None, f"{src.label} {kind} seed={seed}: {why}"
 
 
+@pytest.mark.slow
 @settings(max_examples=20, **_SETTINGS)
 @given(src=st.sampled_from(SOURCES), kind=st.sampled_from(("count", "count", "number", "truncate")),
        seed=st.integers(0, 2**32 - 1))

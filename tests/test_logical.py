@@ -70,6 +70,7 @@ def test_the_sample_jump_shows_take_off_apex_and_landing_in_at_most_12(sample_ju
         assert any(_near(card, e.frame, fps) for e in events if e.kind == kind), (kind, card)
 
 
+@pytest.mark.slow
 def test_no_two_keyframes_closer_than_a_twentieth_of_a_second(cmu_dir):
     for amc in sorted(cmu_dir.glob("*.amc")):
         a = analyze_file(amc)

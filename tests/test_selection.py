@@ -314,6 +314,7 @@ def test_widths_given_to_a_method_that_ignores_them_are_reported():
     assert not select_keyframes(C, delta=9.0, method="kaihara").warnings
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["logical", "cover"])
 def test_a_long_clip_runs_in_bounded_memory(method):
     """200k frames: the programme's memory beyond the inputs stays linear with a small constant.

@@ -449,6 +449,7 @@ def test_32_concurrent_requests(server, walk_upload, analyse_walk):
 
 # --- property-based ------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_mutated_files_never_5xx(server, walk_upload):
     """Real files with one line broken: the readers answer 200 or a 4xx line, never a 5xx."""
     hypothesis = pytest.importorskip("hypothesis")
@@ -486,6 +487,7 @@ def test_mutated_files_never_5xx(server, walk_upload):
         check()
 
 
+@pytest.mark.slow
 def test_openapi_fuzz_no_5xx(server):
     """schemathesis, from the server's own OpenAPI document: no 5xx, answers as documented."""
     schemathesis = pytest.importorskip("schemathesis")

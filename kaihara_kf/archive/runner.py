@@ -142,10 +142,18 @@ def run_archive(src: str | os.PathLike, out: str | os.PathLike, *, workers: int 
         prev = previous_records(run.out)
         _sweep(run.out, run.src, clips, prev)
         records, todo = _plan(run, clips, {} if force else prev, options_key(scene_obj, backend))
-        say(f"{len(clips)} clips under {run.src}, {len(todo)} to render")
-        engine = None
-        if todo:
-            engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips))
+        try:
+            # The interrupt may come as soon as this line is out (a script waits for it): from
+            # here on it is the run's own "interrupted after N of M" (it was a bare one before
+            # _render's own handler was reached).
+            say(f"{len(clips)} clips under {run.src}, {len(todo)} to render")
+            engine = None
+            if todo:
+                engine = _render(run, todo, records, scene_obj, say, progress_interval, total=len(clips))
+        except ArchiveInterrupted:
+            raise
+        except KeyboardInterrupt:
+            raise _interrupted(records, len(clips)) from None
         ordered = [records[c.source] for c in clips if c.source in records]
         manifest, index = _write_index(run, ordered, scene)
 
@@ -244,12 +252,13 @@ def _plan(run: _Run, clips, prev: dict, base_key: dict):
 
 def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: float, *, total: int):
     """Run the clips to render on the cluster, storing and journaling each as it finishes."""
-    bar = Progress(len(todo), say.stream, interval) if say.on else None
-    items = [(ClipJob(source=c.source, motion_name=c.motion_name,
-                      skeleton_name=None if c.skeleton is None else c.skeleton.name,
-                      hash=d, backend=run.backend, version=__version__, options=c.settings.options,
-                      max_bytes=run.max_bytes, max_frames=run.max_frames), c) for c, d, _ in todo]
+    bar = None
     try:
+        bar = Progress(len(todo), say.stream, interval) if say.on else None
+        items = [(ClipJob(source=c.source, motion_name=c.motion_name,
+                          skeleton_name=None if c.skeleton is None else c.skeleton.name,
+                          hash=d, backend=run.backend, version=__version__, options=c.settings.options,
+                          max_bytes=run.max_bytes, max_frames=run.max_frames), c) for c, d, _ in todo]
         with Journal(run.out) as journal:
             def finished(clip: ClipSource, result: ClipResult) -> None:
                 rec = _store(clip, result, run.src, run.out, run.timeout_s)
@@ -266,11 +275,14 @@ def _render(run: _Run, todo, records: dict, scene_obj, say: _Say, interval: floa
         if bar is not None:
             bar.close()
             bar = None
-        raise ArchiveInterrupted(f"after {len(records)} of {total} clips; "
-                                 f"run the same command again to finish the rest") from None
+        raise _interrupted(records, total) from None
     finally:
         if bar is not None:
             bar.close()
+
+
+def _interrupted(records: dict, total: int) -> ArchiveInterrupted:
+    return ArchiveInterrupted(f"after {len(records)} of {total} clips; run the same command again to finish the rest")
 
 
 def _write_index(run: _Run, ordered: list, scene) -> tuple[Path, Path]:

@@ -95,7 +95,13 @@ class WorkerPool:
         self.waiting += 1
         try:
             while True:
-                worker = await asyncio.wait_for(self._idle.get(), max(0.0, deadline - loop.time()))
+                if self.waiting == 1 and not self._idle.empty():
+                    # Nobody ahead and a worker idle: take it now. Through wait_for (a task, two
+                    # turns of the loop) this request would count as waiting *and* hold the
+                    # worker for a moment, and a burst arriving then got 503 with a queue place free.
+                    worker = self._idle.get_nowait()
+                else:
+                    worker = await asyncio.wait_for(self._idle.get(), max(0.0, deadline - loop.time()))
                 if worker.proc.is_alive():
                     break
                 await self._retire(worker)  # died while idle (killed from outside): replace it
