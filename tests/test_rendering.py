@@ -263,3 +263,47 @@ def test_gl_bookkeeping_does_not_grow_per_tile(walk_path, backend):
     r = _run([], code=f"import sys; sys.argv[1:] = [{backend!r}, {str(walk_path)!r}]\n"
                         + _GL_BOOKKEEPING)
     assert r.returncode == 0, r.stderr
+
+
+def test_a_sheet_loads_neither_networkx_nor_all_of_trimesh(walk_path):
+    # pyrender imports both whole (a third of a thumbnail's start); drawing needs neither
+    # (render.backend.pyrender_backend._defer_import). Asked for, they load as usual.
+    code = ("import sys\n"
+            "from kaihara_kf.pipeline import summarize\n"
+            f"summarize({str(walk_path)!r}, scene='thumbnail')\n"
+            "def loaded(name):\n"
+            "    return name in sys.modules and '__version__' in vars(sys.modules[name])\n"
+            "print(loaded('networkx'), loaded('trimesh'), 'trimesh.transformations' in sys.modules)\n"
+            "import trimesh, networkx\n"
+            "print(trimesh.creation.box().is_watertight, networkx.DiGraph().is_directed(), loaded('trimesh'))\n")
+    r = run_python(code, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["False", "False", "True", "True", "True", "True"], r.stdout
+
+
+def test_pyrender_scenes_without_networkx_keep_their_node_tree(renderer):
+    import networkx
+    import pyrender
+
+    rng = np.random.default_rng(3)
+    scene = pyrender.Scene()
+    nodes, graph = [], networkx.DiGraph()
+    graph.add_node("world")
+    for i in range(12):  # a random tree, each node a random rigid pose
+        pose = np.eye(4)
+        pose[:3, 3] = rng.normal(size=3)
+        pose[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        parent = nodes[int(rng.integers(len(nodes)))] if nodes and i % 3 else None
+        node = pyrender.Node(matrix=pose, camera=pyrender.OrthographicCamera(1.0, 1.0))
+        scene.add_node(node, parent_node=parent)
+        graph.add_edge(node, "world" if parent is None else parent)
+        nodes.append(node)
+    for node in nodes:
+        want = np.eye(4)
+        for n in networkx.shortest_path(graph, node, "world")[:-1]:
+            want = n.matrix @ want
+        np.testing.assert_allclose(scene.get_pose(node), want)
+    victim = nodes[0]
+    scene.remove_node(victim)  # with its subtree, as pyrender does it
+    gone = networkx.ancestors(graph, victim) | {victim}
+    assert scene.nodes == set(nodes) - gone

@@ -80,8 +80,11 @@ def _import_pyrender(platform: str):
 
         stub.Viewer = Viewer
         sys.modules["pyrender.viewer"] = stub
+    _defer_import("trimesh")
+    _defer_import("networkx")
     try:
         import pyrender
+        import pyrender.scene
         from OpenGL import GL  # noqa: F401  - loads the platform library now
     except ImportError as exc:
         if getattr(exc, "name", "") in ("pyrender", "OpenGL", "trimesh"):
@@ -90,7 +93,85 @@ def _import_pyrender(platform: str):
         raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from None
     except Exception:  # PyOpenGL raises assorted errors when the shared library is absent
         raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from None
+    pyrender.scene.nx = _SCENE_GRAPHS  # its node tree without networkx (pyrender2 is pinned)
     return pyrender
+
+
+def _defer_import(name: str) -> None:
+    """Put package ``name`` in ``sys.modules`` unexecuted: it runs when first asked for a name.
+
+    ``import pyrender`` runs ``import trimesh`` (every trimesh module, ~0.1 s) and
+    ``import networkx`` (all of it, ~0.25 s: a sixth of a thumbnail), though offscreen
+    drawing of prebuilt primitives uses only ``trimesh.transformations`` and, through
+    :class:`_ParentGraph`, no networkx. A deferred package is its real package: importing
+    a submodule loads just that submodule, and the first other name asked of it
+    (``trimesh.Trimesh``, ``from trimesh import creation``, ``networkx.DiGraph``) runs
+    the package as usual, once, into the same module object. Nothing is done when the
+    package is already imported or not installed.
+    """
+    if name in sys.modules:
+        return
+    import importlib.util
+
+    spec = importlib.util.find_spec(name)
+    if spec is None or spec.loader is None or not spec.submodule_search_locations:
+        return
+    package = importlib.util.module_from_spec(spec)
+
+    def __getattr__(attr: str):
+        if attr.startswith("__"):  # the import system's probes (__path__ is already set)
+            raise AttributeError(attr)
+        del package.__getattr__
+        try:
+            spec.loader.exec_module(package)
+        except BaseException:
+            sys.modules.pop(name, None)  # as a failed import leaves it: absent
+            raise
+        return getattr(package, attr)
+
+    package.__getattr__ = __getattr__
+    sys.modules[name] = package
+
+
+class _ParentGraph:
+    """What pyrender's ``Scene`` asks of ``networkx.DiGraph``: a forest of child -> parent edges.
+
+    ``Scene`` adds each node once with one edge to its parent (or to ``'world'``), asks
+    ``neighbors`` (its parent), removes nodes children first, and walks
+    ``shortest_path(graph, node, 'world')``, which in a forest is the chain of parents.
+    """
+
+    def __init__(self):
+        self._parent: dict = {}
+
+    def add_node(self, node) -> None:
+        self._parent.setdefault(node, None)
+
+    def add_edge(self, child, parent) -> None:
+        self.add_node(parent)
+        self._parent[child] = parent
+
+    def neighbors(self, node):
+        parent = self._parent[node]
+        return iter(() if parent is None else (parent,))
+
+    def remove_node(self, node) -> None:
+        del self._parent[node]
+        for child, parent in self._parent.items():
+            if parent is node:
+                self._parent[child] = None
+
+    def path(self, source, target) -> list:
+        out = [source]
+        while out[-1] is not target and out[-1] != target:
+            parent = self._parent.get(out[-1])
+            if parent is None:
+                raise ValueError(f"no path from {source!r} to {target!r}")
+            out.append(parent)
+        return out
+
+
+_SCENE_GRAPHS = types.SimpleNamespace(DiGraph=_ParentGraph, shortest_path=lambda g, a, b: g.path(a, b))
 
 
 _context_keys: dict = {}  # context address -> the one pointer object PyOpenGL keys it by
