@@ -507,6 +507,7 @@ def test_archive_on_existing_dask_cluster(tmp_path, cmu_dir, dask_cluster):
     assert run.returncode == 3 and ", 0 to render" in run.stderr
 
 
+@pytest.mark.wheel
 def test_importing_the_archive_package_loads_no_heavy_module():
     code = ("import sys, json, kaihara_kf.archive, kaihara_kf.archive.engine, kaihara_kf.archive.task; "
             "print(json.dumps([m for m in ('dask', 'distributed', 'PIL', 'OpenGL', 'pyrender', 'tomllib') "
@@ -515,6 +516,7 @@ def test_importing_the_archive_package_loads_no_heavy_module():
     assert json.loads(out) == []
 
 
+@pytest.mark.wheel
 def test_archive_of_the_bundled_sample_needs_no_shared_data(tmp_path, assets_dir):
     """Runs without ../shared: the sample in assets/, a real local cluster, the fake renderer."""
     out = tmp_path / "out"

@@ -78,6 +78,7 @@ def test_select_options(walk_path, capsys):
     assert code == 0 and len(text.strip().splitlines()) == 4
 
 
+@pytest.mark.wheel
 def test_explicit_skeleton(cmu_dir, tmp_path):
     (tmp_path / "walk.amc").write_bytes((cmu_dir / "02_01.amc").read_bytes())
     proc = run_cli("select", tmp_path / "walk.amc", "--skeleton", cmu_dir / "02.asf", "--json")
@@ -86,6 +87,7 @@ def test_explicit_skeleton(cmu_dir, tmp_path):
     assert missing.returncode == 2 and "walk.asf not found" in missing.stderr and "--skeleton" in missing.stderr
 
 
+@pytest.mark.wheel
 def test_positions_npz_and_csv_match_reference(cmu_dir, reference_dir, tmp_path):
     assert run_cli("positions", cmu_dir / "02_01.amc", "-o", tmp_path / "p.npz").returncode == 0
     got = np.load(tmp_path / "p.npz")
@@ -109,6 +111,7 @@ def test_features_csv(walk_path, walk_clip, tmp_path, capsys):
     assert len(lines) == walk_clip.n_frames + 1
 
 
+@pytest.mark.wheel
 def test_version_and_help():
     assert run_cli("--version").stdout.startswith("kaihara-kf ")
     proc = run_cli("select", "--help")
@@ -117,6 +120,7 @@ def test_version_and_help():
     assert "--method" in proc.stdout and "0.5 to 100000" in proc.stdout and "y|z" in proc.stdout
 
 
+@pytest.mark.wheel
 @pytest.mark.parametrize("command", ["select", "render", "thumbnail"])
 def test_method_is_offered_where_keyframes_are_chosen(command, walk_path, tmp_path):
     argv = [command, str(walk_path), "--method", "KAIHARA"]
@@ -155,6 +159,7 @@ def test_bad_arguments_exit_2_with_one_line(args, fragments, walk_path, capsys):
     _one_error_line(err, *fragments)
 
 
+@pytest.mark.wheel
 def test_argparse_errors_are_one_line_in_a_terminal_too(walk_path):
     for args in (["select", walk_path, "--fps", "1e-200"], ["select"], ["select", walk_path, "--nope"]):
         proc = run_cli(*args)
@@ -207,6 +212,7 @@ def test_full_disk_is_exit_2_and_leaves_no_temp_file(walk_path, tmp_path, capsys
     assert not out.exists() and _no_part_files(tmp_path) == []
 
 
+@pytest.mark.wheel
 def test_file_size_limit_is_exit_2_in_a_real_process(walk_path, tmp_path):
     # A real write failure from the kernel (EFBIG past RLIMIT_FSIZE), not a mock.
     out = tmp_path / "p.csv"

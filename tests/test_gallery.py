@@ -2,10 +2,9 @@
 
 A real archive (``python -m kaihara_kf archive SRC OUT --workers 1 --scene
 thumbnail``) over a few short CMU clips — one in a folder, one named with
-``< > & ' " # ?`` — and a broken file; the card and preview of each clip are made
-with :func:`kaihara_kf.render.preview.clip_extras` (real OSMesa) and written beside the
-sheets as the archive will, then :func:`kaihara_kf.archive.gallery.write_gallery` runs on
-the manifest. Headless Chromium, driven over the DevTools protocol on a pipe
+``< > & ' " # ?`` — and a broken file; the archive writes each clip's card and preview
+(:func:`kaihara_kf.render.preview.clip_extras`, real OSMesa) beside its sheet, then
+:func:`kaihara_kf.archive.gallery.write_gallery` runs again on the manifest. Headless Chromium, driven over the DevTools protocol on a pipe
 (``_chromium.Browser``: no websocket package), opens the pages from disk; the tests
 click, type, hover and press keys, take screenshots and look at their pixels.
 The templates themselves (escaping, packaging, Jinja2): tests/test_pages.py.
@@ -26,7 +25,7 @@ import pytest
 from _chromium import KEYS, Browser, chromium_or_skip, png_rgb
 from conftest import run_cli
 from kaihara_kf.archive import gallery
-from kaihara_kf.render.preview import EXTRA_OUTPUTS, clip_extras, preview_frames
+from kaihara_kf.render.preview import EXTRA_OUTPUTS, preview_frames
 
 REPO = Path(__file__).resolve().parent.parent
 WEIRD = "weird <i>&'\"#?"  # a clip name that must survive HTML, JSON, URLs and the file system
@@ -111,22 +110,17 @@ def site(tmp_path_factory, cmu_dir, cmu_bvh_dir):
     assert run.returncode == 3, run.stderr  # the broken clip
     records = [json.loads(line) for line in (out / "manifest.jsonl").read_text().splitlines()]
     from kaihara_kf.pipeline import analyze_file
-    from kaihara_kf.render.backend import get_renderer
 
-    renderer = get_renderer()
     extras = {}
-    # What the archive task will do: clip_extras next to the sheet, listed in outputs.
+    # The archive wrote each clip's card and preview (render.preview.clip_extras) beside its
+    # sheet and the card's frames into its sidecar; the tests read them from there.
     for rec in records:
         if rec["status"] != "ok":
             continue
         analysis = analyze_file(src / rec["source"], src / rec["skeleton"] if rec["skeleton"] else None)
-        stem = rec["outputs"]["sheet"][: -len(".png")]
-        got = clip_extras(analysis, renderer=renderer, scene="thumbnail")
-        files = got.files
-        extras[rec["source"]] = (analysis, files, got.card_frames)
-        for name, data in files.items():
-            (out / f"{stem}.{name}").write_bytes(data)
-            rec["outputs"][EXTRA_OUTPUTS[name]] = f"{stem}.{name}"
+        files = {name: (out / rec["outputs"][key]).read_bytes() for name, key in EXTRA_OUTPUTS.items()}
+        card_frames = json.loads((out / rec["outputs"]["json"]).read_text())["card"]["frames"]
+        extras[rec["source"]] = (analysis, files, card_frames)
     index = gallery.write_gallery(out, records, title="test archive", scene="thumbnail", version="0.test")
     return {"src": src, "out": out, "records": records, "index": index, "extras": extras, "root": root}
 
@@ -165,6 +159,7 @@ def test_card_shows_the_six_most_important_keyframes_large(site):
     card = load_scene("card")
     for source, (analysis, files, card_frames) in site["extras"].items():
         sel = analysis.selection
+        # The archive's sidecar names the card's frames: the six most important, in time order.
         assert list(card_frames) == sorted(int(k) for k in sel.pick_order[:6])
         rgb = png_rgb(files["card.png"])
         # The card layout of scenes/card.toml: rows of three 120 x 168 tiles under one header line.
@@ -173,11 +168,9 @@ def test_card_shows_the_six_most_important_keyframes_large(site):
         assert len(heights) == min(6, len(sel.keyframes)), (source, heights)
         assert max(heights) >= card.tile.min_figure_height, (source, heights)
         assert _limb_mask(rgb).sum() > 2000
-    # The archive itself records the card's frames in each clip's sidecar.
     for rec in _ok(site):
         side = json.loads((site["out"] / rec["outputs"]["json"]).read_text())
-        analysis, _, card_frames = site["extras"][rec["source"]]
-        assert side["card"] == {"frames": list(card_frames)}
+        assert set(side["card"]) == {"frames"}
 
 
 def test_preview_is_a_short_loop_with_the_same_colours(site):

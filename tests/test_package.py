@@ -10,6 +10,8 @@ import pytest
 from conftest import REPO, run_python
 
 
+pytestmark = pytest.mark.wheel  # what the installed package ships (make wheel-check)
+
 def _run(code: str) -> str:
     return run_python(code, check=True).stdout
 

@@ -16,8 +16,12 @@ from html.parser import HTMLParser
 from pathlib import Path
 from urllib.parse import unquote
 
+import pytest
+
 from conftest import REPO, run_python
 from kaihara_kf.archive import gallery
+
+pytestmark = pytest.mark.wheel  # the templates and static files the installed package ships (make wheel-check)
 
 PACKAGE = REPO / "kaihara_kf"
 

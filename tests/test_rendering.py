@@ -93,6 +93,7 @@ def test_same_input_same_bytes_in_process_and_across_processes(walk_analysis, re
     assert outs[0] == outs[1] == outs[2] == a
 
 
+@pytest.mark.wheel
 def test_render_cli_writes_sheet_and_sidecar(walk_path, tmp_path):
     out = tmp_path / "sheet.png"
     r = _run(["render", str(walk_path), "-o", str(out), "--layout", "overlay", "--view", "auto",
@@ -204,6 +205,7 @@ def test_demo(tmp_path, cmu_dir):
     assert index == tmp_path / "demo" / "index.html" and index.is_file()
 
 
+@pytest.mark.wheel
 def test_demo_on_the_builtin_sample(tmp_path, assets_dir):
     # The README's demo command: the archive path on assets/, with or without ../shared.
     clips = sorted(p.stem for p in assets_dir.glob("*.amc"))
@@ -265,6 +267,7 @@ def test_gl_bookkeeping_does_not_grow_per_tile(walk_path, backend):
     assert r.returncode == 0, r.stderr
 
 
+@pytest.mark.wheel
 def test_a_sheet_loads_neither_networkx_nor_all_of_trimesh(walk_path):
     # pyrender imports both whole (a third of a thumbnail's start); drawing needs neither
     # (render.backend.pyrender_backend._defer_import). Asked for, they load as usual.

@@ -11,6 +11,8 @@ from kaihara_kf.errors import SceneError
 from kaihara_kf.render.scenes import SCENES_DIR, Scene, load_scene, resolve_scene, scene_from_mapping, scene_names
 
 
+pytestmark = pytest.mark.wheel  # what the installed package ships (make wheel-check)
+
 def test_dataclass_defaults_equal_default_toml():
     assert load_scene("default") == Scene()
 

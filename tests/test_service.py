@@ -523,6 +523,7 @@ def test_server_healthy_and_clean_afterwards(server):
     assert leftovers == [], f"the server wrote {leftovers} to its temp folder"
 
 
+@pytest.mark.wheel
 def test_cli_serve_binds_loopback_by_default(tmp_path):
     psutil = pytest.importorskip("psutil")
     probe = socket.socket()
@@ -550,6 +551,7 @@ def test_cli_serve_binds_loopback_by_default(tmp_path):
     assert not any(w.is_running() and w.status() != psutil.STATUS_ZOMBIE for w in workers)
 
 
+@pytest.mark.wheel
 def test_import_does_not_load_the_web_stack():
     code = ("import sys, kaihara_kf, kaihara_kf.service, kaihara_kf.cli; "
             "print(sorted(m for m in ('fastapi', 'uvicorn', 'starlette', 'multipart', 'python_multipart', 'h11', "

@@ -17,6 +17,8 @@ import pytest
 from conftest import run_cli
 from kaihara_kf.render.thumbnails import ThumbItem, _md, markdown_summary
 
+
+pytestmark = pytest.mark.wheel  # what the installed package ships (make wheel-check)
 REPO = Path(__file__).resolve().parent.parent
 ODD = "odd|name_*[x]"  # Markdown table specials in a file name
 

@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # What a user installs, tested outside the checkout: build the sdist, build the
 # wheel from the sdist, install it into a fresh venv in a temp folder and run
-# the commands users run (thumbnail, render --scene paper, demo), then the test
-# suite against the installed package.
+# the commands users run (thumbnail, render --scene paper, demo), then the tests
+# marked `wheel` (what the wheel changes: the commands, the package data, the import
+# and the API) against the installed package. The rest of the suite tests the same
+# code and ran once already (make test / make test-all): not twice.
 #
-#   tools/check_wheel.sh            # everything
+#   tools/check_wheel.sh            # install, commands, the `wheel` tests
 #   tools/check_wheel.sh --no-tests # only the install and the commands
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
@@ -31,6 +33,9 @@ echo "check_wheel: installing $(basename "$wheel")[render] into a fresh venv"
 "$PY" -m venv "$work/venv"
 "$work/venv/bin/python" -m pip install -q --upgrade pip 2>&1 | grep -v "is ignored" || true
 "$work/venv/bin/python" -m pip install -q "$wheel[render]" 2>&1 | grep -v "is ignored" || true
+# pip writes bytecode for what it installs; the interpreter's own modules too, so that
+# no command of a fresh install pays for compiling at start-up.
+"$work/venv/bin/python" -m compileall -q -j 0 "$work/venv/lib" >/dev/null || true
 
 mkdir -p "$work/user" && cd "$work/user"   # a user's folder: no checkout in sight
 kk="$work/venv/bin/kaihara-kf"
@@ -58,10 +63,12 @@ assert json.loads(pathlib.Path("select.json").read_text())["keyframes"]
 PYEOF
 
 if [ "$run_tests" = 1 ]; then
-  echo "check_wheel: the sdist's tests against the installed wheel (all extras)"
+  echo "check_wheel: the sdist's tests marked 'wheel' against the installed wheel (all extras)"
   "$work/venv/bin/python" -m pip install -q "$wheel[all,test]" 2>&1 | grep -v "is ignored" || true
+  "$work/venv/bin/python" -m compileall -q -j 0 "$work/venv/lib" "$src/tests" >/dev/null || true
   # Run from the user folder so 'python -m kaihara_kf' in subprocesses imports the wheel, not the sdist.
   KAIHARA_KF_SHARED="$shared" KAIHARA_KF_EXPECT_INSTALLED=1 \
-    "$work/venv/bin/pytest" -q -p no:cacheprovider "$src/tests"
+    "$work/venv/bin/pytest" -q -p no:cacheprovider -n "${TEST_WORKERS:-2}" --dist loadgroup -m wheel \
+    "$src/tests"
 fi
 echo "check_wheel: ok"

@@ -25,5 +25,9 @@ stamp=.venv/.kaihara-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install -q --upgrade pip
   .venv/bin/python -m pip install -q -e '.[render,archive,service,test]'
+  # Bytecode ahead of time: every process (each CLI call, Dask and service worker, test
+  # subprocess) loads it instead of compiling at start-up.
+  .venv/bin/python -m compileall -q -j 0 .venv/lib >/dev/null || true
   touch "$stamp"
 fi
+.venv/bin/python -m compileall -q -j 0 kaihara_kf tests benchmarks >/dev/null || true  # the checkout: quick
