@@ -19,6 +19,7 @@ walk_clip      :class:`kaihara_kf.model.Clip`              walk_path
 walk_poses     :class:`kaihara_kf.model.Poses`             walk_clip
 walk_features  :class:`kaihara_kf.model.FeatureMatrix`     walk_poses
 walk_analysis  :class:`kaihara_kf.pipeline.Analysis`       walk_clip
+analysis_of    path -> :class:`~kaihara_kf.pipeline.Analysis`  analyze_file, once a file
 walk_upload    {"motion"|"skeleton": (name, bytes)}        walk_path + its .asf
 jump_path      Path of the jump's .amc                     CMU 13_39 or sample_02
 ============== =========================================== =======================
@@ -183,6 +184,24 @@ def walk_clip(walk_path):
     from kaihara_kf.pipeline import load_clip
 
     return load_clip(walk_path)
+
+
+@pytest.fixture(scope="session")
+def analysis_of():
+    """``analysis_of(path)``: :func:`kaihara_kf.pipeline.analyze_file` of ``path`` with the
+    default options, made once per file per test process (an ``Analysis`` is frozen, so
+    tests share it; sweeps over every CMU clip in several files analyse each clip once)."""
+    from kaihara_kf.pipeline import analyze_file
+
+    done: dict = {}
+
+    def analysis_of(path):
+        key = Path(path).resolve()
+        if key not in done:
+            done[key] = analyze_file(key)
+        return done[key]
+
+    return analysis_of
 
 
 @pytest.fixture(scope="session")

@@ -22,7 +22,7 @@ import pytest
 
 from kaihara_kf import selection
 from kaihara_kf.events import detect_events, score_frames
-from kaihara_kf.pipeline import analyze_file, body_relative_positions
+from kaihara_kf.pipeline import body_relative_positions
 
 
 def _joint_error(rel, keys):
@@ -43,10 +43,10 @@ def _joint_error(rel, keys):
 
 
 @pytest.fixture(scope="module")
-def clips(cmu_dir):
+def clips(cmu_dir, analysis_of):
     out = []
     for amc in sorted(cmu_dir.glob("*.amc")):
-        a = analyze_file(amc)
+        a = analysis_of(amc)
         out.append((amc.stem, a, detect_events(a.poses, a.features)))
     assert len(out) >= 19
     return out

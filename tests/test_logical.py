@@ -71,9 +71,9 @@ def test_the_sample_jump_shows_take_off_apex_and_landing_in_at_most_12(sample_ju
 
 
 @pytest.mark.slow
-def test_no_two_keyframes_closer_than_a_twentieth_of_a_second(cmu_dir):
+def test_no_two_keyframes_closer_than_a_twentieth_of_a_second(cmu_dir, analysis_of):
     for amc in sorted(cmu_dir.glob("*.amc")):
-        a = analyze_file(amc)
+        a = analysis_of(amc)
         events = detect_events(a.poses, a.features)
         rel = body_relative_positions(a.poses)
         for count in (None, len(events), 24):
@@ -83,10 +83,10 @@ def test_no_two_keyframes_closer_than_a_twentieth_of_a_second(cmu_dir):
 
 
 @pytest.mark.parametrize("clip", ["02_01", "13_39", "01_01"])  # a walk, a jump, a long mixed clip
-def test_event_and_error_targets_at_the_events_count(cmu_dir, clip):
+def test_event_and_error_targets_at_the_events_count(cmu_dir, clip, analysis_of):
     """≥ 90 % of the events within ±0.1 s (also of a detector with other thresholds), error no
     worse than evenly spaced frames of the same count."""
-    a = analyze_file(cmu_dir / f"{clip}.amc")
+    a = analysis_of(cmu_dir / f"{clip}.amc")
     events = detect_events(a.poses, a.features)
     rel = body_relative_positions(a.poses)
     sel = select_keyframes(a.features.values, count=len(events), fps=a.clip.fps, positions=rel, events=events)
@@ -98,10 +98,10 @@ def test_event_and_error_targets_at_the_events_count(cmu_dir, clip):
     assert _mean_error(rel, sel.keyframes) <= _mean_error(rel, even)
 
 
-def test_the_three_clips_average_well_under_evenly_spaced(cmu_dir):
+def test_the_three_clips_average_well_under_evenly_spaced(cmu_dir, analysis_of):
     ratios = []
     for clip in ("02_01", "13_39", "01_01"):
-        a = analyze_file(cmu_dir / f"{clip}.amc")
+        a = analysis_of(cmu_dir / f"{clip}.amc")
         events = detect_events(a.poses, a.features)
         rel = body_relative_positions(a.poses)
         keys = select_keyframes(a.features.values, count=len(events), fps=a.clip.fps, positions=rel,
@@ -110,10 +110,10 @@ def test_the_three_clips_average_well_under_evenly_spaced(cmu_dir):
     assert np.mean(ratios) <= 0.85, ratios
 
 
-def test_the_adaptive_count_is_read_at_a_glance(cmu_dir):
+def test_the_adaptive_count_is_read_at_a_glance(cmu_dir, analysis_of):
     paths = sorted(cmu_dir.glob("*.amc")) + [sample_path(f"sample_0{i}") for i in (1, 2, 3)]
     for path in paths:
-        a = analyze_file(path)
+        a = analysis_of(path)
         events = detect_events(a.poses, a.features)
         sel = a.selection
         moments = moment_frames([e.frame for e in events], round(0.1 * a.clip.fps))

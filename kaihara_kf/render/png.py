@@ -32,9 +32,11 @@ def encode_png(rgb: np.ndarray, level: int = PNG_LEVEL) -> bytes:
     raw[0, 1:] = rows[0]
     np.subtract(rows[1:], rows[:-1], out=raw[1:, 1:])
 
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+    def chunk(kind: bytes, data) -> tuple:
+        return struct.pack(">I", len(data)), kind, data, struct.pack(">I", zlib.crc32(data, zlib.crc32(kind)))
 
     ihdr = struct.pack(">IIBBBBB", W, H, 8, 2, 0, 0, 0)
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(raw.tobytes(), level))
-            + chunk(b"IEND", b""))
+    # The filtered rows go to zlib as they lie in memory, and the chunks are joined once:
+    # no copy of the image or of the compressed stream on the way (same bytes).
+    return b"".join((b"\x89PNG\r\n\x1a\n", *chunk(b"IHDR", ihdr), *chunk(b"IDAT", zlib.compress(raw, level)),
+                     *chunk(b"IEND", b"")))
