@@ -74,10 +74,10 @@ def compose_tiles(plan: TilePlan, rendered: RenderedTiles, scene: Scene) -> Comp
     Ha, Wa = atlas.shape[:2]
     h, w = plan.camera.height, plan.camera.width
     rgb = filled(Ha, Wa, scene.tile.background)
-    alpha = atlas[..., 3]
-    # Figure boxes of all tiles at once from the atlas grid.
+    # Figure boxes of all tiles at once from the atlas grid. (alpha > 0, read as the top byte
+    # of each pixel's little-endian uint32: one contiguous pass instead of a strided one.)
     R, C = Ha // h, Wa // w
-    solid = (alpha > 0).reshape(R, h, C, w)
+    solid = (atlas.view("<u4")[..., 0] >= np.uint32(1 << 24)).reshape(R, h, C, w)
     rows_any = solid.any(axis=3).transpose(0, 2, 1).reshape(R * C, h)
     cols_any = solid.any(axis=1).reshape(R * C, w)
     boxes = []
@@ -114,7 +114,11 @@ def compose_tiles(plan: TilePlan, rendered: RenderedTiles, scene: Scene) -> Comp
         base = bg + a * (_rgb01(scene.floor.colour).astype(np.float32) - bg)
     src = atlas.reshape(-1, 4)[idx]
     keep = np.float32(255.0) - src[:, 3:4].astype(np.float32)  # 255 × (1 − alpha)
-    out = src[:, :3].astype(np.float32) + base * keep
-    rgb.reshape(-1, 3)[idx] = np.clip(out + np.float32(0.5), 0, 255).astype(np.uint8)
+    # In place (premultiplied colour <= alpha and base >= 0: nothing below 0.5 to clip).
+    out = np.multiply(base, keep, dtype=np.float32)
+    out += src[:, :3]
+    out += np.float32(0.5)
+    np.minimum(out, np.float32(255.0), out=out)
+    rgb.reshape(-1, 3)[idx] = out.astype(np.uint8)
     return ComposedTiles(rgb=rgb, origins=rendered.origins, figure_boxes=tuple(boxes), tile_size=(w, h))
 
