@@ -69,6 +69,11 @@ PY = sys.executable
 # --- collection: groups and order for parallel runs (see _parallel) ------------------
 
 
+def pytest_configure(config):
+    # pytest-xdist registers it; without xdist (-p no:xdist) the groups are just labels.
+    config.addinivalue_line("markers", "xdist_group(name): run on the worker that runs this group")
+
+
 def pytest_collection_modifyitems(config, items):
     _parallel.group_by_shared_fixtures(items)
     if _parallel.on_worker(config):
