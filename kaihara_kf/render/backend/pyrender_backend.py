@@ -118,9 +118,7 @@ def _defer_import(name: str) -> None:
         return
     package = importlib.util.module_from_spec(spec)
 
-    def __getattr__(attr: str):
-        if attr.startswith("__"):  # the import system's probes (__path__ is already set)
-            raise AttributeError(attr)
+    def __getattr__(attr: str):  # any name not there yet, ``__version__`` included
         del package.__getattr__
         try:
             spec.loader.exec_module(package)
