@@ -391,6 +391,7 @@ def test_worker_crash_is_one_failed_request(server, walk_upload, hook):
 
 
 def test_time_limit_is_504_and_worker_replaced(strict_server, walk_upload):
+    before = strict_server.health()["workers"]["restarts"]  # the module's server: other tests restart it too
     with strict_server.client() as c:
         t0 = time.monotonic()
         r = c.post("/v1/keyframes", files=_files(walk_upload), params={"_hook": "sleep:60"})
@@ -398,7 +399,7 @@ def test_time_limit_is_504_and_worker_replaced(strict_server, walk_upload):
         assert time.monotonic() - t0 < 30
         r = c.post("/v1/keyframes", files=_files(walk_upload), params={"count": 2})
     assert r.status_code == 200, r.text
-    assert strict_server.health()["workers"]["restarts"] == 1
+    assert strict_server.health()["workers"]["restarts"] == before + 1
 
 
 def test_busy_is_503(strict_server, walk_upload):
