@@ -242,15 +242,27 @@ def thumbnail_table(clips, repeat: int) -> list[tuple[str, int, float, float, li
                                   str(Path(tmp) / "t.png")],
                     "bare": [sys.executable, "-c", BARE_PROCESS, BARE_SCENES, str(npz), str(Path(tmp) / "b.png")]}
             runs = {k: [] for k in cmds}
+            cpu = {k: [] for k in cmds}
             for i in range(repeat + 1):  # the first pair warms the disk cache
                 for k, cmd in cmds.items():
+                    c0 = _children_cpu()
                     t = time.perf_counter()
                     subprocess.run(cmd, check=True, env=env, cwd=tmp, stdout=subprocess.DEVNULL)
                     if i:
                         runs[k].append(time.perf_counter() - t)
+                        cpu[k].append(_children_cpu() - c0)
             ratios = [a / b for a, b in zip(runs["thumbnail"], runs["bare"])]
-            rows.append((clip, len(plan.figures), _median(runs["thumbnail"]), _median(runs["bare"]), ratios))
+            rows.append((clip, len(plan.figures), _median(runs["thumbnail"]), _median(runs["bare"]), ratios,
+                         _median(cpu["thumbnail"]), _median(cpu["bare"])))
     return rows
+
+
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of the finished child processes so far: less load-bound than wall time."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 # --- PNG table -----------------------------------------------------------------------
@@ -367,9 +379,11 @@ def main(argv=None) -> int:
     if not args.no_thumbnail:
         print(f"thumbnail command against a bare pyrender process drawing the same tiles "
               f"(whole processes, median of {args.repeat}, load {os.getloadavg()[0]:.1f}):")
-        for clip, tiles, thumb, bare, ratios in thumbnail_table(args.clips, args.repeat):
+        for clip, tiles, thumb, bare, ratios, cpu_t, cpu_b in thumbnail_table(args.clips, args.repeat):
             print(f"  {clip}: {tiles} tiles   thumbnail {thumb * 1000:7.1f} ms   bare {bare * 1000:7.1f} ms   "
                   f"{thumb / bare:5.2f} x   (per run {min(ratios):.2f}-{max(ratios):.2f}; target <= 1.2)")
+            print(f"  {'':{len(clip) + 1}} CPU  thumbnail {cpu_t * 1000:7.1f} ms   bare {cpu_b * 1000:7.1f} ms   "
+                  f"{cpu_t / cpu_b:5.2f} x")
 
     if args.images:
         out = Path(args.images)
