@@ -420,6 +420,7 @@ def test_worker_crash_is_one_failed_request(server, walk_upload, hook):
 
 
 def test_time_limit_is_504_and_worker_replaced(strict_server, walk_upload):
+    before = strict_server.health()["workers"]["restarts"]  # the module's server: other tests restart it too
     with strict_server.client() as c:
         t0 = time.monotonic()
         r = c.post("/v1/keyframes", files=_files(walk_upload), params={"_hook": "sleep:60"})
@@ -427,7 +428,7 @@ def test_time_limit_is_504_and_worker_replaced(strict_server, walk_upload):
         assert time.monotonic() - t0 < 30
         r = c.post("/v1/keyframes", files=_files(walk_upload), params={"count": 2})
     assert r.status_code == 200, r.text
-    assert strict_server.health()["workers"]["restarts"] == 1
+    assert strict_server.health()["workers"]["restarts"] == before + 1
 
 
 def test_busy_is_503(strict_server, walk_upload):
@@ -478,6 +479,7 @@ def test_32_concurrent_requests(server, walk_upload, analyse_walk):
 
 # --- property-based ------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_mutated_files_never_5xx(server, walk_upload):
     """Real files with one line broken: the readers answer 200 or a 4xx line, never a 5xx."""
     hypothesis = pytest.importorskip("hypothesis")
@@ -515,6 +517,7 @@ def test_mutated_files_never_5xx(server, walk_upload):
         check()
 
 
+@pytest.mark.slow
 def test_openapi_fuzz_no_5xx(server):
     """schemathesis, from the server's own OpenAPI document: no 5xx, answers as documented."""
     schemathesis = pytest.importorskip("schemathesis")
@@ -550,6 +553,7 @@ def test_server_healthy_and_clean_afterwards(server):
     assert leftovers == [], f"the server wrote {leftovers} to its temp folder"
 
 
+@pytest.mark.wheel
 def test_cli_serve_binds_loopback_by_default(tmp_path):
     psutil = pytest.importorskip("psutil")
     probe = socket.socket()
@@ -577,6 +581,7 @@ def test_cli_serve_binds_loopback_by_default(tmp_path):
     assert not any(w.is_running() and w.status() != psutil.STATUS_ZOMBIE for w in workers)
 
 
+@pytest.mark.wheel
 def test_import_does_not_load_the_web_stack():
     code = ("import sys, kaihara_kf, kaihara_kf.service, kaihara_kf.cli; "
             "print(sorted(m for m in ('fastapi', 'uvicorn', 'starlette', 'multipart', 'python_multipart', 'h11', "
