@@ -121,7 +121,7 @@ def _defer_import(name: str) -> None:
     loader = spec.loader
 
     def __getattr__(attr: str):  # any name not there yet, ``__version__`` included
-        delattr(package, "__getattr__")
+        del vars(package)["__getattr__"]
         try:
             loader.exec_module(package)
         except BaseException:
@@ -129,7 +129,7 @@ def _defer_import(name: str) -> None:
             raise
         return getattr(package, attr)
 
-    setattr(package, "__getattr__", __getattr__)  # a module's own __getattr__ (PEP 562)
+    vars(package)["__getattr__"] = __getattr__  # a module's own __getattr__ (PEP 562)
     sys.modules[name] = package
 
 
