@@ -114,16 +114,16 @@ def test_hanging_clip_times_out_alone_and_the_run_completes(tmp_path, cmu_dir):
     shutil.copyfile(cmu_dir / "135_06.amc", src / "02" / "hang_02.amc")
     shutil.copyfile(cmu_dir / "02.asf", src / "02" / "hang.asf")
     # A limit well above what a good clip takes on a loaded machine (a fresh worker's imports included).
-    res = _run(src, out, timeout_s=12, work=hanging_work)
+    res = _run(src, out, timeout_s=8, work=hanging_work)
     man = _manifest(out)
     hang = man["02/hang_02.amc"]
-    assert hang["status"] == "failed" and hang["error_kind"] == "timeout" and hang["timeout_s"] == 12
-    assert hang["error"] == "hang_02.amc: still running after 12 s, stopped; raise the limit (--timeout)"
+    assert hang["status"] == "failed" and hang["error_kind"] == "timeout" and hang["timeout_s"] == 8
+    assert hang["error"] == "hang_02.amc: still running after 8 s, stopped; raise the limit (--timeout)"
     for s in good:  # the single worker was replaced and went on with the rest
         assert man[s]["status"] == "ok", man[s]
     assert (out / "index.html").is_file() and res.engine.workers_ended == 1
     # Same limit next time: it would hang again, so it is not retried.
-    res = _run(src, out, timeout_s=12, work=hanging_work)
+    res = _run(src, out, timeout_s=8, work=hanging_work)
     assert res.rendered == 0 and _manifest(out)["02/hang_02.amc"]["error_kind"] == "timeout"
 
 

@@ -241,8 +241,8 @@ def test_the_queue_bound_holds_for_a_burst_at_idle_workers(tmp_path, walk_upload
 
     async def burst():
         async with httpx.AsyncClient(base_url=srv.url, timeout=60, limits=httpx.Limits(max_connections=8)) as c:
-            # 4 s per job: far longer than eight uploads take to arrive, so nothing is done early.
-            return await asyncio.gather(*(c.post("/v1/keyframes", files=upload, params={"_hook": "sleep:4"})
+            # 3 s per job: far longer than eight uploads take to arrive, so nothing is done early.
+            return await asyncio.gather(*(c.post("/v1/keyframes", files=upload, params={"_hook": "sleep:3"})
                                           for _ in range(8)))
 
     try:
