@@ -5,10 +5,10 @@
 # run are the sdist's, so editing the checkout meanwhile changes nothing), then installs
 # the wheel with every extra into two fresh venvs: once
 # with the newest versions the ranges allow, once with each direct dependency at its
-# lower bound (tools/lowest_constraints.py: pip's form of uv's
+# lower bound (tools/lowest_constraints.py writes them as constraints: uv's
 # --resolution lowest-direct). In each: the commands users run, then the tests that
 # exercise the installed package against its dependencies (import and API, package
-# data, image output, rendering, the HTTP service, the notebook). pip's cache is kept
+# data, image output, rendering, the HTTP service, the notebook). uv's cache is kept
 # between runs, so a second run downloads nothing.
 #
 #   tools/check_deps.sh            # both ends
@@ -18,6 +18,7 @@ repo="$(cd "$(dirname "$0")/.." && pwd)"
 ends="${*:-newest lowest}"
 PY=${PYTHON:-python3}
 BUILD_PY=${BUILD_PYTHON:-$repo/.venv/bin/python}
+BUILD_UV=${BUILD_UV:-$repo/.venv/bin/uv}  # resolves in seconds where pip backtracks (tools/setup.sh)
 shared="${KAIHARA_KF_SHARED:-$repo/../shared}"
 shared="$(cd "$shared" 2>/dev/null && pwd || echo "$shared")"
 # The wheel-level tests: what depends on the installed dependencies, not the whole suite.
@@ -25,7 +26,6 @@ DEPS_TESTS=${DEPS_TESTS:-"test_package.py test_outputs.py test_repr.py test_rend
 
 work="$(mktemp -d /tmp/kaihara-deps.XXXXXX)"
 trap 'rm -rf "$work"' EXIT
-quiet() { grep -v "is ignored" || true; }
 
 echo "check_deps: building the sdist and the wheel from it"
 "$BUILD_PY" -m build --sdist --outdir "$work/dist" "$repo" >"$work/build.log" 2>&1 || { cat "$work/build.log"; exit 1; }
@@ -39,15 +39,14 @@ wheel="$(ls "$work"/dist/*.whl)"
 for end in $ends; do
   venv="$work/$end"
   "$PY" -m venv "$venv"
-  "$venv/bin/python" -m pip install -q --upgrade pip 2>&1 | quiet
   case "$end" in
     newest) constraints=() ;;
     lowest) constraints=(-c "$work/lowest.txt") ;;
     *) echo "check_deps: unknown end '$end' (newest or lowest)"; exit 2 ;;
   esac
   echo "check_deps: $end: installing $(basename "$wheel")[all,test]"
-  "$venv/bin/python" -m pip install -q "${constraints[@]}" "$wheel[all,test]" 2>&1 | quiet
-  "$venv/bin/python" -m pip check
+  "$BUILD_UV" pip install -q --python "$venv/bin/python" "${constraints[@]}" "$wheel[all,test]"
+  "$BUILD_UV" pip check --python "$venv/bin/python"
   "$venv/bin/python" -m pip list --format=freeze 2>/dev/null | grep -iE \
     "^(numpy|trimesh|pyrender2|pyopengl|pillow|jinja2|dask|distributed|tqdm|fastapi|starlette|uvicorn|python-multipart|fastapi-offline|prometheus-client)==" \
     | tr '\n' ' ' | sed "s/^/check_deps: $end: /"; echo
@@ -76,7 +75,7 @@ PYEOF
     tests=()
     for t in $DEPS_TESTS; do tests+=("$src/tests/$t"); done
     KAIHARA_KF_SHARED="$shared" KAIHARA_KF_EXPECT_INSTALLED=1 \
-      "$venv/bin/python" -m pytest -q -p no:cacheprovider "${tests[@]}"
+      "$venv/bin/python" -m pytest -q -p no:cacheprovider -n "${TEST_WORKERS:-2}" --dist loadgroup "${tests[@]}"
   )
   echo "check_deps: $end: ok"
 done

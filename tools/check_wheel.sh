@@ -14,6 +14,7 @@ run_tests=1
 [ "${1:-}" = "--no-tests" ] && run_tests=0
 PY=${PYTHON:-python3}
 BUILD_PY=${BUILD_PYTHON:-$repo/.venv/bin/python}  # has the build package (tools/setup.sh)
+BUILD_UV=${BUILD_UV:-$repo/.venv/bin/uv}
 shared="${KAIHARA_KF_SHARED:-$repo/../shared}"
 shared="$(cd "$shared" 2>/dev/null && pwd || echo "$shared")"
 
@@ -64,7 +65,8 @@ PYEOF
 
 if [ "$run_tests" = 1 ]; then
   echo "check_wheel: the sdist's tests marked 'wheel' against the installed wheel (all extras)"
-  "$work/venv/bin/python" -m pip install -q "$wheel[all,test]" 2>&1 | grep -v "is ignored" || true
+  # The test tools with uv (tools/setup.sh says why); the package itself went in with pip above.
+  "$BUILD_UV" pip install -q --python "$work/venv/bin/python" "$wheel[all,test]"
   "$work/venv/bin/python" -m compileall -q -j 0 "$work/venv/lib" "$src/tests" >/dev/null || true
   # Run from the user folder so 'python -m kaihara_kf' in subprocesses imports the wheel, not the sdist.
   KAIHARA_KF_SHARED="$shared" KAIHARA_KF_EXPECT_INSTALLED=1 \

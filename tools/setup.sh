@@ -23,8 +23,11 @@ if [ ! -x .venv/bin/python ]; then
 fi
 stamp=.venv/.kaihara-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-  .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -e '.[render,archive,service,test]'
+  .venv/bin/python -m pip install -q --upgrade pip uv
+  # uv resolves the extras in seconds; pip backtracks for many minutes between s3fs's
+  # aiobotocore (a narrow botocore range) and moto's boto3 (hundreds of releases, each
+  # wanting the botocore of its own day). Users' installs (pip) are checked by check_wheel.sh.
+  .venv/bin/uv pip install -q --python .venv/bin/python -e '.[render,archive,service,test]'
   # Bytecode ahead of time: every process (each CLI call, Dask and service worker, test
   # subprocess) loads it instead of compiling at start-up.
   .venv/bin/python -m compileall -q -j 0 .venv/lib >/dev/null || true
