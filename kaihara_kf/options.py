@@ -469,3 +469,16 @@ def describe(exc: BaseException, shell: str) -> str:
         label = name if shell == "service" else _BY_NAME[name].flag
         return label + text[len(name):]
     return f"{text} ({how})"
+
+
+def positive_int(text: str) -> int:
+    """An argparse ``type=`` for a count of at least 1 (flags outside :data:`OPTIONS`: workers, limits)."""
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text[:40]}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value

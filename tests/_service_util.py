@@ -47,6 +47,18 @@ class Server:
     def log(self) -> str:
         return open(self.log_path, encoding="utf-8", errors="replace").read() if self.log_path else ""
 
+    def wait_for_log(self, text: str, limit_s: float = 20) -> None:
+        """Until ``text`` is in the server's log (a state, not a guessed sleep)."""
+        end = time.monotonic() + limit_s
+        while time.monotonic() < end:
+            if text in self.log():
+                return
+            time.sleep(0.05)
+        raise AssertionError(f"'{text}' not in the server log: {self.log()[-1000:]}")
+
+    def log_line(self, text: str) -> str:
+        return next(line for line in self.log().splitlines() if text in line)
+
 
 def wait_ready(url: str, proc, workers: int, timeout: float = 90, verify=True) -> None:
     end = time.monotonic() + timeout

@@ -22,6 +22,8 @@ from urllib.parse import unquote
 
 import pytest
 
+from _stopping import stop_midway
+from _dask_util import stop_process_groups, wait_for_scheduler_file
 from conftest import cli_env, run_cli
 from kaihara_kf import archive
 from kaihara_kf.cli import main
@@ -355,15 +357,7 @@ def test_kill_9_midway_then_resume(tmp_path, cmu_dir):
     proc = subprocess.Popen([PY, "-m", "kaihara_kf", "archive", str(src), str(out), "--workers", "1",
                              "--scene", "thumbnail"], env=cli_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 240
-    done = 0
-    while time.monotonic() < deadline and proc.poll() is None:
-        done = len(journal.read_text().splitlines()) if journal.exists() else 0
-        if done >= 2:
-            break
-        time.sleep(0.02)
-    assert proc.poll() is None, f"run ended before it could be killed: {proc.stderr.read()[-2000:]}"
-    os.kill(proc.pid, signal.SIGKILL)
+    stop_midway(proc, out, total, lambda: os.kill(proc.pid, signal.SIGKILL), lines=2)
     proc.wait(timeout=30)
     proc.stdout.close()
     proc.stderr.close()
@@ -457,10 +451,7 @@ def dask_cluster(tmp_path):
     try:
         start("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
               "--scheduler-file", str(sched_file))
-        deadline = time.monotonic() + 60
-        while not sched_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert sched_file.exists(), "dask scheduler did not start"
+        wait_for_scheduler_file(sched_file)
         for _ in range(2):
             start("worker", "--scheduler-file", str(sched_file), "--nthreads", "1", "--nworkers", "1",
                   "--host", "127.0.0.1", "--no-dashboard", "--memory-limit", "0")
@@ -472,17 +463,7 @@ def dask_cluster(tmp_path):
             worker_pids = set(c.run(os.getpid).values())
         yield address, worker_pids
     finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in reversed(procs):
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=10)
-        for log in logs:
-            log.close()
+        stop_process_groups(procs, logs)
 
 
 def test_archive_on_existing_dask_cluster(tmp_path, cmu_dir, dask_cluster):

@@ -15,14 +15,13 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
+from _dask_util import stop_process_groups, wait_for_scheduler_file
 from conftest import cli_env, run_cli
 
 PY = sys.executable
@@ -64,10 +63,7 @@ def blind_cluster(tmp_path):
     try:
         start("scheduler", [str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                             "--scheduler-file", str(sched_file)])
-        deadline = time.monotonic() + 60
-        while not sched_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert sched_file.exists(), "dask scheduler did not start"
+        wait_for_scheduler_file(sched_file)
         for i in range(2):
             worker = (f'exec "{dask}" worker --scheduler-file "{sched_file}" --nthreads 1 --nworkers 1 '
                       f'--host 127.0.0.1 --no-dashboard --memory-limit 0')
@@ -82,17 +78,7 @@ def blind_cluster(tmp_path):
             pids = set(c.run(os.getpid).values())
         yield address, pids, hidden
     finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in reversed(procs):
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=10)
-        for log in logs:
-            log.close()
+        stop_process_groups(procs, logs)
 
 
 def test_workers_without_the_clients_files_get_mappings_and_settings(blind_cluster, cmu_dir, cmu_bvh_dir):

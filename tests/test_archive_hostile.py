@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 
+from _stopping import stop_midway
 from conftest import cli_env
 from kaihara_kf import archive
 from kaihara_kf.archive import outputs
@@ -230,18 +231,11 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path, cmu_dir):
     src, out = tmp_path / "src", tmp_path / "out"
     for copy in "abcd":
         _subject(src / copy, cmu_dir, "02", ("02_03",))
-    journal = out / archive.JOURNAL
     # Its own session, so the interrupt goes to its whole process group as a terminal's would.
     proc = subprocess.Popen([PY, "-m", "kaihara_kf", "archive", str(src), str(out), "--workers", "2",
                              "--scene", "thumbnail"], env=_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and proc.poll() is None:
-        if journal.exists() and journal.read_text().count("\n") >= 1:
-            break
-        time.sleep(0.02)
-    assert proc.poll() is None, "run ended before it could be interrupted"
-    os.killpg(proc.pid, signal.SIGINT)
+    stop_midway(proc, out, 4, lambda: os.killpg(proc.pid, signal.SIGINT))
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "Error" not in err, err

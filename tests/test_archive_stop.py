@@ -15,11 +15,11 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
+from _stopping import stop_midway
 from conftest import cli_env
 from kaihara_kf import archive
 from kaihara_kf.cli import main
@@ -44,16 +44,6 @@ def _start(src: Path, out: Path, **popen) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True, start_new_session=True, **popen)
 
 
-def _wait_for_journal(proc, out: Path, lines: int = 1) -> None:
-    journal = out / archive.JOURNAL
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and proc.poll() is None:
-        if journal.exists() and journal.read_text().count("\n") >= lines:
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"the run ended (or hung) before it could be stopped: {proc.poll()}")
-
-
 def _stopped_line(err: str) -> str:
     assert not any(word in err for word in NOISE), err
     lines = [ln for ln in err.splitlines() if not ln.startswith("archive: ")]
@@ -67,8 +57,7 @@ def test_sigterm_stops_like_ctrl_c_with_exit_143(tmp_path, cmu_dir, to):
     src, out = tmp_path / "src", tmp_path / "out"
     total = _tree(src, cmu_dir)
     proc = _start(src, out)
-    _wait_for_journal(proc, out)
-    (os.kill if to == "runner" else os.killpg)(proc.pid, signal.SIGTERM)
+    stop_midway(proc, out, total, lambda: (os.kill if to == "runner" else os.killpg)(proc.pid, signal.SIGTERM))
     _, err = proc.communicate(timeout=120)  # returns at EOF: every worker has closed stderr too
     assert proc.returncode == 143, err
     line = _stopped_line(err)
@@ -93,10 +82,9 @@ def test_sigterm_while_the_workers_start_is_just_as_quiet(tmp_path, cmu_dir):
 def test_kill_9_of_the_runner_leaves_no_warning_noise(tmp_path, cmu_dir):
     """After kill -9, the workers and multiprocessing's resource tracker clean up silently."""
     src, out = tmp_path / "src", tmp_path / "out"
-    _tree(src, cmu_dir)
+    total = _tree(src, cmu_dir)
     proc = _start(src, out)
-    _wait_for_journal(proc, out)
-    os.kill(proc.pid, signal.SIGKILL)
+    stop_midway(proc, out, total, lambda: os.kill(proc.pid, signal.SIGKILL))
     _, err = proc.communicate(timeout=60)  # EOF once the orphans are gone
     assert proc.returncode == -signal.SIGKILL
     assert all(ln.startswith("archive: ") for ln in err.splitlines()), err

@@ -2,31 +2,17 @@
 
 from __future__ import annotations
 
-import io
 
 import numpy as np
 import pytest
 
-from kaihara_kf.pipeline import render_analysis, sheet_input
+from _sheet_util import assert_figures_inside
+from kaihara_kf.pipeline import sheet_input
 from kaihara_kf.render.backend import FakeRenderer
 from kaihara_kf.render.plan import (CARD_POSES, MAX_TILE_GROWTH, STRIP_COLUMNS, display_offsets, plan_sheet,
                                     plan_tiles)
 from kaihara_kf.render.scenes import Scene, load_scene, scene_from_mapping
 from kaihara_kf.render.sheet import SheetInput, render_sheet
-
-
-def _assert_figures_inside(result, scene_bg):
-    from PIL import Image
-
-    arr = np.asarray(Image.open(io.BytesIO(result.png)).convert("RGB"))
-    for tile in result.tiles:
-        x0, y0, x1, y1 = tile.box
-        assert tile.figure_box is not None, tile  # non-empty figure in every tile
-        fx0, fy0, fx1, fy1 = tile.figure_box
-        w, h = x1 - x0, y1 - y0
-        assert fx0 >= 1 and fy0 >= 1 and fx1 <= w - 1 and fy1 <= h - 1, tile  # fully inside
-        crop = arr[y0:y1, x0:x1]
-        assert (np.abs(crop.astype(int) - scene_bg).sum(axis=-1) > 60).mean() > 0.01  # figure drawn
 
 
 def test_display_offsets_push_apart_and_pull_in():
@@ -87,7 +73,7 @@ def test_points_outside_the_body_are_neither_drawn_nor_framed():
         inside = (px[:, 0] >= 0) & (px[:, 0] <= masked.camera.width) & (px[:, 1] >= 0) & (px[:, 1] <= masked.camera.height)
         assert inside[masked.body.drawn].all() and not inside[[0, 9]].any()
     res = render_sheet(_synthetic_input(True), scene, renderer=FakeRenderer())
-    _assert_figures_inside(res, scene.tile.background)
+    assert_figures_inside(res, scene.tile.background)
 
 
 def test_plan_tiles_frames_given_frames_as_a_grid_does(walk_analysis_6):
@@ -141,7 +127,7 @@ def test_min_figure_height_grows_the_tiles_until_the_tallest_figure_is_that_tall
     assert abs(w / h - 120 / 168) < 0.01  # grown, not reshaped
     assert 100 <= _tallest_figure_px(grown) <= 106
     assert len(grown.tiles) == 3 and grown.size[0] == 3 * w + 4 * 6  # rows of three, as wide as they are
-    _assert_figures_inside(grown, card.tile.background)
+    assert_figures_inside(grown, card.tile.background)
     # The same key works for the other layouts; a very long pose stops at the growth bound.
     for layout in ("grid", "strip", "overlay"):
         res = render_sheet(inp, card, layout=layout, renderer=renderer)

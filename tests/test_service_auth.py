@@ -231,7 +231,7 @@ def test_sighup_revokes_and_adds_without_dropping_a_request(tmp_path, walk_uploa
                 time.sleep(0.05)
             _write_tokens(path, f"kept: {kept}\nnew: {new}\n")
             srv.proc.send_signal(signal.SIGHUP)
-            _wait_for(srv, "re-read")
+            srv.wait_for_log("re-read")
             with srv.client() as c:
                 _assert_401(c.get("/v1/scenes", headers=_bearer(old)), "invalid_token")
                 assert c.get("/v1/scenes", headers=_bearer(kept)).status_code == 200
@@ -241,7 +241,7 @@ def test_sighup_revokes_and_adds_without_dropping_a_request(tmp_path, walk_uploa
             # A bad new file: the tokens in use stay, and one line says why.
             _write_tokens(path, f"kept: {kept}\nnew: short\n")
             srv.proc.send_signal(signal.SIGHUP)
-            _wait_for(srv, "keeping the 2 tokens")
+            srv.wait_for_log("keeping the 2 tokens")
             with srv.client() as c:
                 assert c.get("/v1/scenes", headers=_bearer(new)).status_code == 200
             assert srv.proc.poll() is None
@@ -253,15 +253,6 @@ def test_sighup_revokes_and_adds_without_dropping_a_request(tmp_path, walk_uploa
     bad = [line for line in log.splitlines() if "keeping the" in line]
     assert len(bad) == 1 and ":2:" in bad[0] and "at least 16" in bad[0], bad
     assert old not in log and kept not in log and new not in log
-
-
-def _wait_for(srv, text: str, limit_s: float = 20) -> None:
-    end = time.monotonic() + limit_s
-    while time.monotonic() < end:
-        if text in srv.log():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"'{text}' not in the server log: {srv.log()[-1000:]}")
 
 
 # --- the tokens file at start ------------------------------------------------------------------

@@ -91,7 +91,7 @@ def test_upload_form_returns_sheet_and_table(server, cmu_dir, tmp_path):
     assert busy == {"sending": True, "disabled": True, "busy": "inline"}, busy
     assert rows == want
     assert src == "data:image/png;base64,"
-    assert '"keyframes"' in text and f'"frames": 343' in text
+    assert '"keyframes"' in text and '"frames": 343' in text
     assert box["width"] > 400 and box["height"] > 100, box
     # The figures are drawn: a good share of the sheet's pixels are not background.
     assert _figure_pixels(png, box) > 0.02, "the sheet in the page looks blank"

@@ -113,12 +113,10 @@ def test_forwarded_for_is_believed_from_a_trusted_proxy_only(tmp_path):
                         for i in range(6)]
             assert 429 in statuses, statuses
             rid = proxy.get("/healthz", headers={"X-Forwarded-For": "198.51.100.9"}).headers["x-request-id"]
-        end = time.monotonic() + 10
-        while time.monotonic() < end and rid not in srv.log():
-            time.sleep(0.1)
+        srv.wait_for_log(rid)
     finally:
         stop(srv.proc)
-    line = next(line for line in srv.log().splitlines() if rid in line)
+    line = srv.log_line(rid)
     assert line.split()[1] == "198.51.100.9", line  # the access log names the proxy's client
 
 

@@ -72,12 +72,10 @@ def test_text_access_log_has_the_id(tmp_path, walk_upload):
     try:
         with srv.client() as c:
             rid = c.get("/healthz").headers["x-request-id"]
-        end = time.monotonic() + 10
-        while time.monotonic() < end and rid not in srv.log():
-            time.sleep(0.1)
+        srv.wait_for_log(rid)
     finally:
         stop(srv.proc)
-    line = next(line for line in srv.log().splitlines() if rid in line)
+    line = srv.log_line(rid)
     assert '"GET /healthz HTTP/1.1" 200' in line and f"id={rid}" in line
 
 

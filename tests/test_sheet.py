@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from _sheet_util import assert_figures_inside, sheet_pixels
 from kaihara_kf.errors import UsageError
 from kaihara_kf.pipeline import render_analysis, sheet_input, summarize, write_summary
 from kaihara_kf.render.backend import FakeRenderer, Renderer, get_renderer
@@ -21,24 +22,6 @@ def jump(jump_path):
     from kaihara_kf.pipeline import analyze_file
 
     return analyze_file(jump_path)
-
-
-def _png(result):
-    img = Image.open(io.BytesIO(result.png))
-    assert img.format == "PNG" and img.size == tuple(result.size)
-    return np.asarray(img.convert("RGB"))
-
-
-def _assert_figures_inside(result, scene_bg):
-    arr = _png(result)
-    for tile in result.tiles:
-        x0, y0, x1, y1 = tile.box
-        assert tile.figure_box is not None, tile  # non-empty figure in every tile
-        fx0, fy0, fx1, fy1 = tile.figure_box
-        w, h = x1 - x0, y1 - y0
-        assert fx0 >= 1 and fy0 >= 1 and fx1 <= w - 1 and fy1 <= h - 1, tile  # fully inside
-        crop = arr[y0:y1, x0:x1]
-        assert (np.abs(crop.astype(int) - scene_bg).sum(axis=-1) > 60).mean() > 0.01  # figure drawn
 
 
 def test_fake_renderer_satisfies_the_protocol():
@@ -55,7 +38,7 @@ def test_grid_shows_keyframes_above_as_many_evenly_spaced_frames(walk_analysis_6
     assert r.calls == 1  # every tile of the sheet in one renderer call
     key_bottom = max(t.box[3] for t in res.tiles if t.row == "keyframes")
     assert all(t.box[1] > key_bottom for t in res.tiles if t.row == "uniform")
-    _assert_figures_inside(res, Scene().tile.background)
+    assert_figures_inside(res, Scene().tile.background)
     # Header above the tiles, plot below them.
     assert min(t.box[1] for t in res.tiles) > 30
     assert res.size[1] - max(t.box[3] for t in res.tiles) > Scene().sheet.plot_height
@@ -73,7 +56,7 @@ def test_strip_is_one_row_and_thumbnail_is_small(walk_analysis_6):
     assert res.layout == "strip"
     assert len({t.box[1] for t in res.tiles}) == 1 and len(res.tiles) == walk_analysis_6.selection.count
     assert res.size[1] < 220
-    _assert_figures_inside(res, load_scene("thumbnail").tile.background)
+    assert_figures_inside(res, load_scene("thumbnail").tile.background)
 
 
 def test_overlay_poses_do_not_overlap_and_keep_time_order(walk_analysis_6, jump):
@@ -84,7 +67,7 @@ def test_overlay_poses_do_not_overlap_and_keep_time_order(walk_analysis_6, jump)
         assert len(spans) == a.selection.count
         for (a0, a1), (b0, b1) in zip(spans, spans[1:]):
             assert b0 > a1  # left to right in time order, no overlap
-        _assert_figures_inside(res, Scene().tile.background)
+        assert_figures_inside(res, Scene().tile.background)
 
 
 def test_same_input_same_bytes(walk_analysis_6):
@@ -97,7 +80,7 @@ def test_same_input_same_bytes(walk_analysis_6):
 def test_scene_controls_look(walk_analysis_6):
     paper = load_scene("paper")
     res = render_sheet(sheet_input(walk_analysis_6), paper, renderer=FakeRenderer())
-    arr = _png(res)
+    arr = sheet_pixels(res)
     assert tuple(arr[0, 0]) == (255, 255, 255)
     assert len({t.box[1] for t in res.tiles}) == 2  # keyframes row above evenly spaced row
     no_header = scene_from_mapping({"sheet": {"header": False, "plot": False}})
@@ -106,7 +89,7 @@ def test_scene_controls_look(walk_analysis_6):
     for kind in ("grid", "none"):
         s = scene_from_mapping({"floor": {"kind": kind}})
         res = render_sheet(sheet_input(walk_analysis_6), s, renderer=FakeRenderer())
-        _assert_figures_inside(res, s.tile.background)
+        assert_figures_inside(res, s.tile.background)
 
 
 def test_unknown_layout_is_a_usage_error(walk_analysis_6):

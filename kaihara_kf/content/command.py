@@ -14,28 +14,16 @@ from pathlib import Path
 __all__ = ["add_search_arguments", "run_search", "open_archive_index"]
 
 
-def _limit(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text[:40]}'") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
 def add_search_arguments(p) -> None:
     """The command's arguments on parser ``p``: OUT, --like, --tag, --limit, --json."""
-    from ..options import check_option, option  # --like and --tag: the table's search options
+    from ..options import check_option, option, positive_int  # --like and --tag: the table's search options
 
     p.add_argument("out", metavar="OUT", help="the output folder of an archive run (holds manifest.jsonl)")
     like, tag = option("like"), option("tag")
     p.add_argument(like.flag, dest="like", metavar=like.metavar, help=like.help_text())
     p.add_argument(tag.flag, dest="tag", action="append", default=[], metavar="|".join(tag.allowed() or ()),
                    type=lambda text: check_option("tag", text.replace("-", "_")), help=tag.help_text())
-    p.add_argument("--limit", type=_limit, default=10, metavar="N", help="at most N clips (default 10)")
+    p.add_argument("--limit", type=positive_int, default=10, metavar="N", help="at most N clips (default 10)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
 

@@ -36,13 +36,13 @@ import numpy as np
 
 from ..events import Event, body_events, detect_feature_events, event_frames
 from ..model import Selection
-from .count import (EVENT_WINDOW_S, MAX_END_SPACINGS, MAX_GAP_SPACINGS, STILL_M, is_still,
-                    logical_count)
+from .common import prepare, programme_warning, selection_of
+from .count import EVENT_WINDOW_S, MAX_END_SPACINGS, MAX_GAP_SPACINGS, logical_count
 from .cover import CHECK_FRAMES
-from .interpolation import PrefixSums, centred_sums, interpolation_error, mean_point_error, sse_of
+from .interpolation import PrefixSums, centred_sums, mean_point_error, sse_of
 from .programme import (GRID_PER_SPACING, MAX_PROGRAMME_COUNT, MIN_SEPARATION_S, band_table, banded_dp,
                         min_separation)
-from .ranking import event_tiers, ranked
+from .ranking import event_tiers
 from .spacing import uniform_active
 
 __all__ = ["HIT_REWARD", "DISTANCE_COST", "MIN_SEPARATION_S", "EVENT_CANDIDATES_PER_SPACING",
@@ -205,18 +205,13 @@ def _events_of(req):
 
 def select(req) -> Selection:
     """Events first, then coverage (module docstring)."""
-    signal = req.signal if req.signal.ndim == 3 else req.signal[:, :, None]
-    weight, active = req.weight, req.active
+    prep = prepare(req)
+    active = req.active
     events, body = _events_of(req)
-    warnings: tuple[str, ...] = ()
-    if req.widths_given:
-        warnings += (f"delta and gamma apply to the kaihara method only; method {req.method} does not use them",)
-    sums = centred_sums(signal, active, weight)
+    warnings = prep.warnings
     if req.count is None:
-        if is_still(signal, active, sums):
+        if prep.still:
             k = 1
-            warnings = (f"no motion: every point stays within {STILL_M * 100:g} cm of its mean position; "
-                        "one keyframe",)
         else:
             k = logical_count(events, active, req.fps, req.cap)
             if events.size == 0:
@@ -225,18 +220,7 @@ def select(req) -> Selection:
     else:
         k = min(req.count, active.size)
     if k > MAX_PROGRAMME_COUNT:
-        warnings += (f"logical: {k} keyframes is more than the programme takes ({MAX_PROGRAMME_COUNT}); "
-                     "evenly spaced frames",)
-    keys = _logical(signal, k, events, req.fps, weight, active, sums)
+        warnings += (programme_warning("logical", k, MAX_PROGRAMME_COUNT),)
+    keys = _logical(prep.signal, k, events, req.fps, req.weight, active, prep.sums)
     tiers = event_tiers(keys, events, body, int(round(EVENT_WINDOW_S * req.fps)))
-    return Selection(
-        keyframes=keys,
-        pick_order=ranked(sums, keys, tiers),
-        uniform=uniform_active(active, keys.size),
-        score=interpolation_error(signal, keys) * weight,
-        delta=req.delta,
-        gamma=req.gamma,
-        auto_count=req.count is None,
-        method=req.method,
-        warnings=warnings,
-    )
+    return selection_of(req, prep, keys, warnings, tiers)

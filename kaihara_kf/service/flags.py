@@ -10,6 +10,8 @@ import argparse
 import math
 import os
 
+from ..options import positive_int
+
 __all__ = ["TOKENS_ENV", "add_server_flags", "add_access_flags", "access_settings"]
 
 #: Where ``--tokens`` comes from when the flag is not given.
@@ -29,16 +31,6 @@ def _positive(kind):
 
     convert.__name__ = kind.__name__
     return convert
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text[:40]}'") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
 
 
 def _positive_float(text: str) -> float:
@@ -69,10 +61,10 @@ def add_server_flags(p: argparse.ArgumentParser) -> None:
     mb = 1024 * 1024
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
-    p.add_argument("--workers", type=_positive_int, metavar="N", help="render worker processes (default: CPU count)")
+    p.add_argument("--workers", type=positive_int, metavar="N", help="render worker processes (default: CPU count)")
     p.add_argument("--max-upload-mb", type=_positive_float, default=SERVICE_MAX_UPLOAD_BYTES / mb, metavar="MB",
                    help=f"largest accepted request body (default {SERVICE_MAX_UPLOAD_BYTES / mb:g})")
-    p.add_argument("--max-frames", type=_positive_int, default=SERVICE_MAX_FRAMES, metavar="N",
+    p.add_argument("--max-frames", type=positive_int, default=SERVICE_MAX_FRAMES, metavar="N",
                    help=f"longest accepted clip in frames (default {SERVICE_MAX_FRAMES:,})")
     p.add_argument("--timeout", type=_positive_float, default=SERVICE_TIMEOUT_S, metavar="S",
                    help=f"per-request time limit in seconds; past it 503/504 (default {SERVICE_TIMEOUT_S:g})")
