@@ -20,7 +20,7 @@ test: setup
 test-slow: setup
 	$(PYTEST) -m slow
 
-# Everything, slow included, in one run (what CI runs).
+# Everything, slow included, in one run (CI runs make test, then make test-slow).
 test-all: setup
 	$(PYTEST)
 

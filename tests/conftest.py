@@ -26,8 +26,8 @@ jump_path      Path of the jump's .amc                     CMU 13_39 or sample_0
 
 Markers and parallel runs
 -------------------------
-``slow`` (long soak and property runs: ``make test`` leaves them out, ``make test-all`` and
-CI run them once) and ``wheel`` (what the wheel changes: the commands, the package data,
+``slow`` (long soak and property runs: ``make test`` leaves them out, ``make test-slow`` (CI)
+runs them once) and ``wheel`` (what the wheel changes: the commands, the package data,
 the import and API; ``make wheel-check`` runs only these against the installed wheel).
 Under pytest-xdist, tests sharing a module- or class-scoped fixture run on one worker and
 the longest units start first (:mod:`_parallel`); the README's "Tests" section says how

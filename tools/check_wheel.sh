@@ -4,7 +4,7 @@
 # the commands users run (thumbnail, render --scene paper, demo), then the tests
 # marked `wheel` (what the wheel changes: the commands, the package data, the import
 # and the API) against the installed package. The rest of the suite tests the same
-# code and ran once already (make test / make test-all): not twice.
+# code and ran once already (make test, make test-slow): not twice.
 #
 #   tools/check_wheel.sh            # install, commands, the `wheel` tests
 #   tools/check_wheel.sh --no-tests # only the install and the commands

@@ -94,7 +94,8 @@ def _import_pyrender(platform: str):
         raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from exc
     except Exception as exc:  # PyOpenGL raises assorted errors when the shared library is absent
         raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from exc
-    pyrender.scene.nx = _SCENE_GRAPHS  # its node tree without networkx (pyrender2 is pinned)
+    if _scene_graph_known():
+        pyrender.scene.nx = _SCENE_GRAPHS  # its node tree without networkx
     return pyrender
 
 
@@ -172,6 +173,17 @@ class _ParentGraph:
 
 
 _SCENE_GRAPHS = types.SimpleNamespace(DiGraph=_ParentGraph, shortest_path=lambda g, a, b: g.path(a, b))
+
+
+def _scene_graph_known() -> bool:
+    """pyrender2 0.2.x: the releases whose ``Scene`` asks no more of networkx than
+    :class:`_ParentGraph` answers (tests compare the two). Another release keeps networkx."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("pyrender2").startswith("0.2.")
+    except PackageNotFoundError:  # another distribution of the pyrender module
+        return False
 
 
 _context_keys: dict = {}  # context address -> the one pointer object PyOpenGL keys it by
