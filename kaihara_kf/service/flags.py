@@ -26,21 +26,11 @@ def _positive(kind):
             raise argparse.ArgumentTypeError(f"expected a {'whole ' if kind is int else ''}number, "
                                              f"got '{text[:40]}'") from None
         if not (value > 0 and value < math.inf):
-            raise argparse.ArgumentTypeError(f"must be a positive number, got '{text[:40]}'")
+            raise argparse.ArgumentTypeError(f"must be a positive finite number, got '{text[:40]}'")
         return value
 
     convert.__name__ = kind.__name__
     return convert
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text[:40]}'") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got '{text[:40]}'")
-    return value
 
 
 def _port(text: str) -> int:
@@ -62,17 +52,17 @@ def add_server_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
     p.add_argument("--workers", type=positive_int, metavar="N", help="render worker processes (default: CPU count)")
-    p.add_argument("--max-upload-mb", type=_positive_float, default=SERVICE_MAX_UPLOAD_BYTES / mb, metavar="MB",
+    p.add_argument("--max-upload-mb", type=_positive(float), default=SERVICE_MAX_UPLOAD_BYTES / mb, metavar="MB",
                    help=f"largest accepted request body (default {SERVICE_MAX_UPLOAD_BYTES / mb:g})")
     p.add_argument("--max-frames", type=positive_int, default=SERVICE_MAX_FRAMES, metavar="N",
                    help=f"longest accepted clip in frames (default {SERVICE_MAX_FRAMES:,})")
-    p.add_argument("--timeout", type=_positive_float, default=SERVICE_TIMEOUT_S, metavar="S",
+    p.add_argument("--timeout", type=_positive(float), default=SERVICE_TIMEOUT_S, metavar="S",
                    help=f"per-request time limit in seconds; past it 503/504 (default {SERVICE_TIMEOUT_S:g})")
     p.add_argument("--log-level", choices=("critical", "error", "warning", "info", "debug"), default="info",
                    help="server log level (default info)")
     p.add_argument("--log-format", choices=("text", "json"), default="text",
                    help="access log lines: text, or one JSON object per line (default text)")
-    p.add_argument("--grace", type=_positive_float, default=SERVICE_GRACE_S, metavar="S",
+    p.add_argument("--grace", type=_positive(float), default=SERVICE_GRACE_S, metavar="S",
                    help=f"on SIGTERM/SIGINT, seconds requests in flight may take to finish (default {SERVICE_GRACE_S:g})")
     p.add_argument("--root-path", default="", metavar="PREFIX",
                    help="URL prefix a reverse proxy serves this under, e.g. /kaihara (default: none)")
