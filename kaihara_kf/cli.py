@@ -21,12 +21,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 from pathlib import Path
 
 from . import __version__
-from .errors import KaiharaError, UsageError, full_traceback
+from .errors import KaiharaError, StopSignals, UsageError, full_traceback
 from .io import formats_text, is_motion
 from .io.export import write_features, write_positions
 from .options import OPTIONS, SETTINGS_GROUPS, check_option, describe, option
@@ -423,36 +422,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class _Stop:
-    """SIGTERM stops a command as Ctrl-C does (one line, nothing half-written); remembers which came.
-
-    ``serve`` drains on SIGTERM itself and does not use this.
-    """
-
-    def __init__(self):
-        self.signum = signal.SIGINT
-        self.previous = None
-
-    def __enter__(self) -> "_Stop":
-        try:
-            self.previous = signal.signal(signal.SIGTERM, self._handler)
-        except ValueError:  # not the main thread (an embedding program): leave signals alone
-            self.previous = None
-        return self
-
-    def _handler(self, signum, frame):
-        self.signum = signum
-        raise KeyboardInterrupt
-
-    def __exit__(self, *exc) -> None:
-        if self.previous is not None:
-            signal.signal(signal.SIGTERM, self.previous)
-
-    @property
-    def exit_code(self) -> int:
-        return 128 + int(self.signum)  # 130 for SIGINT, 143 for SIGTERM, as a shell reports them
-
-
 def _interrupted(args, line: str) -> int:
     print(f"{PROG}: {line}", file=sys.stderr)
     stop = getattr(args, "_stop", None)
@@ -466,7 +435,7 @@ INTERNAL_ERROR_DIFF = 70
 
 
 def main(argv=None) -> int:
-    stop = _Stop()
+    stop = StopSignals()
     command = None
     try:
         args = build_parser().parse_args(argv)

@@ -47,7 +47,19 @@ __all__ = [
     "OutputError",
     "NumericError",
     "full_traceback",
+    "StopSignals",
+    "STOP_REQUESTED",
 ]
+
+import signal
+import threading
+
+#: Set when a stop signal (Ctrl-C's SIGINT, SIGTERM) reaches a command run under
+#: :class:`StopSignals`. Long loops (the archive's schedule) raise ``KeyboardInterrupt``
+#: when they see it: the interrupt a signal raises can land inside library code that
+#: swallows it, and a stop must not be lost there (seen as a Ctrl-C'd archive run
+#: that went on to the end and exited 0).
+STOP_REQUESTED = threading.Event()
 
 
 class KaiharaError(Exception):
@@ -186,3 +198,40 @@ def full_traceback(exc: BaseException) -> str:
         link.__suppress_context__ = False
         link = link.__cause__ or link.__context__
     return "".join(traceback.format_exception(exc))
+
+
+class StopSignals:
+    """SIGTERM stops a command as Ctrl-C does (one line, nothing half-written); remembers which came.
+
+    Both set :data:`STOP_REQUESTED` and raise ``KeyboardInterrupt``. Ctrl-C's handler is
+    taken over only where Python's own stands: a SIGINT the parent ignored (a background
+    job of a shell) stays ignored. ``serve`` drains on SIGTERM itself and does not use this.
+    """
+
+    def __init__(self):
+        self.signum = signal.SIGINT
+        self.previous: dict = {}
+
+    def __enter__(self) -> "StopSignals":
+        STOP_REQUESTED.clear()
+        try:
+            self.previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, self._handler)
+            if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+                self.previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._handler)
+        except ValueError:  # not the main thread (an embedding program): leave signals alone
+            pass
+        return self
+
+    def _handler(self, signum, frame):
+        self.signum = signum
+        STOP_REQUESTED.set()
+        raise KeyboardInterrupt
+
+    def __exit__(self, *exc) -> None:
+        for signum, previous in self.previous.items():
+            signal.signal(signum, previous)
+        self.previous.clear()
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + int(self.signum)  # 130 for SIGINT, 143 for SIGTERM, as a shell reports them

@@ -17,8 +17,9 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 
-from _stopping import stop_midway
+from _stopping import journal_lines, stop_midway
 from conftest import cli_env
 from kaihara_kf import archive
 from kaihara_kf.archive import outputs
@@ -223,6 +224,43 @@ def test_unwritable_output_fails_that_clip_and_names_the_path(tmp_path, cmu_dir)
     (out / "09").unlink()  # fixed: the next run does it
     res = _run(src, out)
     assert res.rendered == 1 and _manifest(out)["09/09_06.amc"]["status"] == "ok"
+
+
+def slow_work(job, motion, skeleton, scene):
+    """Renders every clip; all but the first subject's take 1.5 s more (a run to stop midway)."""
+    from kaihara_kf.archive.task import summarise_bytes
+
+    if not job.source.startswith("a/"):
+        time.sleep(1.5)
+    return summarise_bytes(job, motion, skeleton, scene)
+
+
+def test_a_stop_whose_interrupt_was_swallowed_still_stops_the_run(tmp_path, cmu_dir):
+    """A signal's KeyboardInterrupt can land inside library code that swallows it; the stop
+    request it set (errors.STOP_REQUESTED) is seen by the schedule's loop all the same."""
+    import threading
+
+    from kaihara_kf.errors import STOP_REQUESTED
+
+    src, out = tmp_path / "src", tmp_path / "out"
+    for copy in "abcd":
+        _subject(src / copy, cmu_dir, "02", ("02_03",))
+
+    def request_stop():  # as the CLI's handler does, minus the interrupt
+        deadline = time.monotonic() + 240
+        while journal_lines(out) < 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        STOP_REQUESTED.set()
+
+    stopper = threading.Thread(target=request_stop, daemon=True)
+    stopper.start()
+    try:
+        with pytest.raises(archive.ArchiveInterrupted, match=r"after [1-3] of 4 clips"):
+            _run(src, out, work=slow_work)
+    finally:
+        stopper.join(timeout=60)
+        STOP_REQUESTED.clear()
+    assert not (out / "manifest.jsonl").exists() and (out / archive.JOURNAL).exists()
 
 
 # --- 16: Ctrl-C ------------------------------------------------------------------------

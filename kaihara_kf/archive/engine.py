@@ -37,7 +37,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ..errors import UsageError
+from ..errors import STOP_REQUESTED, UsageError
 from ..options import ARCHIVE_TIMEOUT_S, spelling
 from .discover import Unreadable
 from .task import ClipResult, failed, render_task
@@ -242,6 +242,8 @@ class _Schedule:
     def run(self) -> int:
         """Run every clip to a result; returns how many worker processes were ended."""
         while self.pending or self.running:
+            if STOP_REQUESTED.is_set():  # a stop whose interrupt a library swallowed (errors.py)
+                raise KeyboardInterrupt
             now = time.monotonic()
             if self.stale or now - self.last_refresh > self.REFRESH_S:
                 self.refresh_workers(now)
