@@ -1,6 +1,6 @@
 # One command each: `make demo` (set up + summarise the built-in sample),
 # `make test` (set up + run the tests). `make bench` prints the benchmark tables.
-.PHONY: setup demo test test-slow test-all wheel-check deps-check bench
+.PHONY: setup demo test test-slow test-all test-durations wheel-check deps-check bench
 # Tests run on both cores (pytest-xdist); tests sharing a module's server, cluster or
 # rendered archive stay on one worker (tests/_parallel.py). TEST_WORKERS=0: one process.
 TEST_WORKERS ?= 2
@@ -23,6 +23,10 @@ test-slow: setup
 # Everything, slow included, in one run (CI runs make test, then make test-slow).
 test-all: setup
 	$(PYTEST)
+
+# After a full run: its test durations become tests/durations.json, the order a fresh clone (CI) uses.
+test-durations:
+	.venv/bin/python tests/_parallel.py
 
 # The sdist -> wheel -> fresh venv outside the checkout -> the commands, then the tests
 # marked `wheel` (commands, package data, import, API) against the installed package (CI runs it).

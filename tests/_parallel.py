@@ -14,18 +14,27 @@ mark itself ``pytest.mark.xdist_group("name")`` to keep all its tests together.
 **Order** (on workers only; a plain run keeps the file order). Longest first, so no
 big unit starts last and leaves the other core idle: each unit (a group, or one
 ungrouped test) is weighed by the seconds its tests took last time when pytest's
-cache has them (:func:`record_durations` stores them), else by a guess (a group:
+cache has them (:func:`record_durations` stores them), else by the seconds committed in
+``tests/durations.json`` (a fresh clone, as in CI, has no cache; ``make test-durations``
+writes the file from the cache after a full run), else by a guess (a group:
 its size, an ungrouped ``slow`` test: heavy, any other: light), and units run
 heaviest first; ties keep the file order.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import sys
+from pathlib import Path
 
 import pytest
 
-__all__ = ["group_by_shared_fixtures", "order_longest_first", "record_durations", "DURATIONS_KEY"]
+__all__ = ["group_by_shared_fixtures", "order_longest_first", "record_durations", "stored_durations",
+           "DURATIONS_KEY", "STORED_DURATIONS"]
+
+#: ``{nodeid: seconds}`` committed with the tests: the order where pytest's cache is empty.
+STORED_DURATIONS = Path(__file__).with_name("durations.json")
 
 #: pytest cache key of ``{nodeid: seconds}`` from the last run that had the cache plugin on.
 DURATIONS_KEY = "kaihara_kf/durations"
@@ -111,3 +120,19 @@ def record_durations(cache, reports) -> None:
 def on_worker(config) -> bool:
     """True in an xdist worker process (where the collection order is the schedule)."""
     return hasattr(config, "workerinput") or bool(os.environ.get("PYTEST_XDIST_WORKER"))
+
+
+def stored_durations() -> dict:
+    """:data:`STORED_DURATIONS` as a dict (empty when the file is absent or unreadable)."""
+    try:
+        data = json.loads(STORED_DURATIONS.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+if __name__ == "__main__":  # make test-durations: pytest's cached durations -> STORED_DURATIONS
+    cached = Path(sys.argv[1] if len(sys.argv) > 1 else ".pytest_cache") / "v" / DURATIONS_KEY
+    durations = json.loads(cached.read_text())
+    STORED_DURATIONS.write_text(json.dumps({k: round(v, 1) for k, v in sorted(durations.items())}, indent=0) + "\n")
+    print(f"{STORED_DURATIONS}: {len(durations)} tests, {sum(durations.values()):.0f} s")

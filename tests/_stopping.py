@@ -31,7 +31,8 @@ def journal_lines(out: Path) -> int:
 def stop_midway(proc: subprocess.Popen, out: Path, total: int, send, *, lines: int = 1) -> int:
     """When ``lines`` clips (and not all ``total``) are journaled, ``send()`` the stop; returns how many were.
 
-    ``send`` signals the runner or its group (SIGINT, SIGTERM, SIGKILL).
+    ``send`` signals the runner or its group (SIGINT, SIGTERM, SIGKILL). The runner's SIGINT
+    state just before (:data:`SIGINT_STATE`) goes into a failing test's message.
     """
     deadline = time.monotonic() + 240
     runner = psutil.Process(proc.pid)
@@ -44,6 +45,8 @@ def stop_midway(proc: subprocess.Popen, out: Path, total: int, send, *, lines: i
             done = journal_lines(out)
             assert done < total, f"all {total} clips were done before the run could be stopped"
             assert proc.poll() is None, "the run ended before it could be stopped"
+            SIGINT_STATE.clear()
+            SIGINT_STATE.update(_sigint_state(proc.pid))
             try:
                 send()
             finally:
@@ -52,6 +55,21 @@ def stop_midway(proc: subprocess.Popen, out: Path, total: int, send, *, lines: i
             return done
         time.sleep(0.02)
     raise AssertionError(f"the run ended (or hung) before it could be stopped: {proc.poll()}")
+
+
+#: The runner's main thread as ``/proc`` showed it when the stop was sent: is SIGINT
+#: blocked, ignored, caught.
+SIGINT_STATE: dict = {}
+
+
+def _sigint_state(pid: int) -> dict:
+    bit = 1 << (signal.SIGINT - 1)
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return {k: bool(int(v, 16) & bit) for k, _, v in (line.partition(":") for line in fh)
+                    if k in ("SigBlk", "SigIgn", "SigCgt")}
+    except OSError:
+        return {}
 
 
 def _signal(p: psutil.Process, signum: int) -> None:

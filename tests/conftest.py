@@ -78,7 +78,8 @@ def pytest_collection_modifyitems(config, items):
     _parallel.group_by_shared_fixtures(items)
     if _parallel.on_worker(config):
         cache = getattr(config, "cache", None)
-        _parallel.order_longest_first(items, cache.get(_parallel.DURATIONS_KEY, {}) if cache else None)
+        durations = {**_parallel.stored_durations(), **(cache.get(_parallel.DURATIONS_KEY, {}) if cache else {})}
+        _parallel.order_longest_first(items, durations)
 
 
 def pytest_runtest_logreport(report):

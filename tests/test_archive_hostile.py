@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from _stopping import journal_lines, stop_midway
+from _stopping import SIGINT_STATE, journal_lines, stop_midway
 from conftest import cli_env
 from kaihara_kf import archive
 from kaihara_kf.archive import outputs
@@ -275,7 +275,7 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path, cmu_dir):
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     stop_midway(proc, out, 4, lambda: os.killpg(proc.pid, signal.SIGINT))
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 130, (err, f"the runner's SIGINT when it was sent: {SIGINT_STATE}")
     assert "Traceback" not in err and "Error" not in err, err
     lines = [ln for ln in err.splitlines() if not ln.startswith("archive: ")]
     assert len(lines) == 1 and lines[0].startswith("kaihara-kf: interrupted after "), err
