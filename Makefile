@@ -26,7 +26,7 @@ test-all: setup
 
 # After a full run: its test durations become tests/durations.json, the order a fresh clone (CI) uses.
 test-durations:
-	.venv/bin/python tests/_parallel.py
+	.venv/bin/python -m pytest -q --collect-only | grep '::' | .venv/bin/python tests/_parallel.py
 
 # The sdist -> wheel -> fresh venv outside the checkout -> the commands, then the tests
 # marked `wheel` (commands, package data, import, API) against the installed package (CI runs it).

@@ -134,5 +134,8 @@ def stored_durations() -> dict:
 if __name__ == "__main__":  # make test-durations: pytest's cached durations -> STORED_DURATIONS
     cached = Path(sys.argv[1] if len(sys.argv) > 1 else ".pytest_cache") / "v" / DURATIONS_KEY
     durations = json.loads(cached.read_text())
+    if not sys.stdin.isatty():  # the collected test ids: entries of tests gone (or repeated runs) left out
+        ids = set(sys.stdin.read().split())
+        durations = {k: v for k, v in durations.items() if k in ids}
     STORED_DURATIONS.write_text(json.dumps({k: round(v, 1) for k, v in sorted(durations.items())}, indent=0) + "\n")
     print(f"{STORED_DURATIONS}: {len(durations)} tests, {sum(durations.values()):.0f} s")
