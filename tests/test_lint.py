@@ -33,3 +33,10 @@ def test_package_passes_mypy():
 def test_package_passes_ruff():
     r = _run("ruff", "check", "--no-cache", "kaihara_kf")  # rules from [tool.ruff.lint]
     assert r.returncode == 0, (r.stdout + r.stderr)[-6000:]
+
+
+def test_modules_and_functions_stay_within_the_house_limits():
+    """500 lines a module, 120 a function (tools/code_sizes.py: exit 1 and the offenders past them)."""
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "code_sizes.py"), "kaihara_kf"], cwd=REPO,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
