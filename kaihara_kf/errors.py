@@ -34,6 +34,9 @@ This module imports nothing.
 
 from __future__ import annotations
 
+import signal
+import threading
+
 __all__ = [
     "KaiharaError",
     "UsageError",
@@ -50,9 +53,6 @@ __all__ = [
     "StopSignals",
     "STOP_REQUESTED",
 ]
-
-import signal
-import threading
 
 #: Set when a stop signal (Ctrl-C's SIGINT, SIGTERM) reaches a command run under
 #: :class:`StopSignals`. Long loops (the archive's schedule) raise ``KeyboardInterrupt``

@@ -18,19 +18,14 @@ __all__ = ["TOKENS_ENV", "add_server_flags", "add_access_flags", "access_setting
 TOKENS_ENV = "KAIHARA_KF_TOKENS_FILE"
 
 
-def _positive(kind):
-    def convert(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a {'whole ' if kind is int else ''}number, "
-                                             f"got '{text[:40]}'") from None
-        if not (value > 0 and value < math.inf):
-            raise argparse.ArgumentTypeError(f"must be a positive finite number, got '{text[:40]}'")
-        return value
-
-    convert.__name__ = kind.__name__
-    return convert
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text[:40]}'") from None
+    if not (value > 0 and value < math.inf):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got '{text[:40]}'")
+    return value
 
 
 def _port(text: str) -> int:
@@ -52,17 +47,17 @@ def add_server_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=_port, default=8000, help="TCP port (default 8000)")
     p.add_argument("--workers", type=positive_int, metavar="N", help="render worker processes (default: CPU count)")
-    p.add_argument("--max-upload-mb", type=_positive(float), default=SERVICE_MAX_UPLOAD_BYTES / mb, metavar="MB",
+    p.add_argument("--max-upload-mb", type=_positive_float, default=SERVICE_MAX_UPLOAD_BYTES / mb, metavar="MB",
                    help=f"largest accepted request body (default {SERVICE_MAX_UPLOAD_BYTES / mb:g})")
     p.add_argument("--max-frames", type=positive_int, default=SERVICE_MAX_FRAMES, metavar="N",
                    help=f"longest accepted clip in frames (default {SERVICE_MAX_FRAMES:,})")
-    p.add_argument("--timeout", type=_positive(float), default=SERVICE_TIMEOUT_S, metavar="S",
+    p.add_argument("--timeout", type=_positive_float, default=SERVICE_TIMEOUT_S, metavar="S",
                    help=f"per-request time limit in seconds; past it 503/504 (default {SERVICE_TIMEOUT_S:g})")
     p.add_argument("--log-level", choices=("critical", "error", "warning", "info", "debug"), default="info",
                    help="server log level (default info)")
     p.add_argument("--log-format", choices=("text", "json"), default="text",
                    help="access log lines: text, or one JSON object per line (default text)")
-    p.add_argument("--grace", type=_positive(float), default=SERVICE_GRACE_S, metavar="S",
+    p.add_argument("--grace", type=_positive_float, default=SERVICE_GRACE_S, metavar="S",
                    help=f"on SIGTERM/SIGINT, seconds requests in flight may take to finish (default {SERVICE_GRACE_S:g})")
     p.add_argument("--root-path", default="", metavar="PREFIX",
                    help="URL prefix a reverse proxy serves this under, e.g. /kaihara (default: none)")
@@ -92,12 +87,12 @@ def add_access_flags(parser: argparse.ArgumentParser) -> None:
                         f"(default: ${TOKENS_ENV}, else none: no authentication)")
     g.add_argument("--metrics-token", metavar="NAME",
                    help="the entry of the tokens file that alone opens /metrics (default: /metrics is open)")
-    g.add_argument("--rate", type=_positive(float), metavar="R",
+    g.add_argument("--rate", type=_positive_float, metavar="R",
                    help="requests per second per client (its token, or its address without tokens); "
                         "over it 429 with Retry-After (default: no limit)")
-    g.add_argument("--burst", type=_positive(int), metavar="N",
+    g.add_argument("--burst", type=positive_int, metavar="N",
                    help="requests a client may send at once under --rate (default: 2 s worth, at least 10)")
-    g.add_argument("--per-client", type=_positive(int), metavar="N",
+    g.add_argument("--per-client", type=positive_int, metavar="N",
                    help="uploads in flight per client; over it 429 (default: no limit but the server's own)")
     g.add_argument("--trusted-proxies", type=_address_list, metavar="LIST", default=("127.0.0.1", "::1"),
                    help="addresses/networks whose X-Forwarded-For/-Proto/-Host name the client, comma-separated, "

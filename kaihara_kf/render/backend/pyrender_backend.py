@@ -94,7 +94,7 @@ def _import_pyrender(platform: str):
         raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from exc
     except Exception as exc:  # PyOpenGL raises assorted errors when the shared library is absent
         raise RenderBackendError(f"cannot load OpenGL for {platform}: {_INSTALL[platform]}", option="backend") from exc
-    if _scene_graph_known():
+    if _scene_graph_known(pyrender):
         pyrender.scene.nx = _SCENE_GRAPHS  # its node tree without networkx
     return pyrender
 
@@ -175,15 +175,14 @@ class _ParentGraph:
 _SCENE_GRAPHS = types.SimpleNamespace(DiGraph=_ParentGraph, shortest_path=lambda g, a, b: g.path(a, b))
 
 
-def _scene_graph_known() -> bool:
+def _scene_graph_known(pyrender) -> bool:
     """pyrender2 0.2.x: the releases whose ``Scene`` asks no more of networkx than
-    :class:`_ParentGraph` answers (tests compare the two). Another release keeps networkx."""
-    from importlib.metadata import PackageNotFoundError, version
+    :class:`_ParentGraph` answers (tests compare the two). Another release keeps networkx.
 
-    try:
-        return version("pyrender2").startswith("0.2.")
-    except PackageNotFoundError:  # another distribution of the pyrender module
-        return False
+    The module's own version string, not the distribution's metadata: reading that costs
+    ~35 ms of every rendering process's start (upstream pyrender is 0.1.x).
+    """
+    return str(getattr(pyrender, "__version__", "")).startswith("0.2.")
 
 
 _context_keys: dict = {}  # context address -> the one pointer object PyOpenGL keys it by
